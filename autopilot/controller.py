@@ -1,0 +1,229 @@
+"""The paper's sliding-mode / DSC cascade (Section IV) as a pure object.
+
+State estimate and reference go in, a motor command comes out.  No I/O, no
+wall clock: time is the ``time_us`` of the state.  One call per control step;
+the command is held by the plant until the next call (zero-order hold).
+
+Cascade, in the order :meth:`CascadeController.step` evaluates it::
+
+    U1 (eq. 5)  U4 (eq. 5)
+    X_d, Y_d --SM (eq. 8)--> theta_bar, phi_bar --DSC (eq. 9/11)--> theta_d, phi_d
+             --SM (eq. 12)--> U3, U2 --(eq. 1 inverted)--> motor speeds
+
+Departures from the printed equations (derivations in docs/model.md):
+
+* D3: eq. 5's U1 is the negative of the print (the print assumes thrust along
+  +z_B; eq. 2 puts it along -z_B, so hover needs U1 = +m g).
+* D4: eq. 8's bracket is the negative of the print.  The print is consistent
+  with the printed (negative) U1; with a positive U1 its sign must flip too.
+  Fixing only one of D3/D4 inverts the horizontal loop and diverges.
+* D5: eq. 12's gyroscopic term in U3 is ``-I_r Omega omega_x`` (print ``+``),
+  the term eq. 2 actually puts in omega_y_dot.
+* D2: rotational drag is cancelled as ``c_r omega|omega|`` (print ``omega^2``).
+* C1: the synthetic controls are limited to ``max_tilt_rad`` (the paper's
+  small-angle law has no bound); C2: the DSC filter is discretised exactly
+  (zero-order hold): over each control interval the synthetic control of the
+  previous step is held and theta_d <- theta_bar + (theta_d - theta_bar) e^{-dt/tau}.
+  A state that is not newer than the last one does not advance the filters.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from autopilot.params import AxisGains, ControllerGains, NominalModel
+from dscquad.types import MotorCommand, Reference, VehicleState
+
+
+class ControlOutput(NamedTuple):
+    """The command and the cascade's internal signals of one step."""
+
+    command: MotorCommand
+    u1_n: float
+    u2_n: float
+    u3_n: float
+    u4_nm: float
+    theta_bar_rad: float
+    phi_bar_rad: float
+    theta_d_rad: float
+    phi_d_rad: float
+    allocation_clipped: bool
+
+
+def smoothed_signum(s: float, gains: AxisGains) -> float:
+    """Eq. 13: eta_1 (2 / (1 + e^{-c S}) - 1) + eta_2 S.
+
+    Written with tanh (2/(1+e^{-x}) - 1 = tanh(x/2)), which cannot overflow.
+    """
+    return gains.eta1 * math.tanh(0.5 * gains.c * s) + gains.eta2 * s
+
+
+def allocate(
+    model: NominalModel, u1_n: float, u2_n: float, u3_n: float, u4_nm: float
+) -> tuple[tuple[float, float, float, float], bool]:
+    """Invert eq. 1: motor speeds (rad/s) that give U, clipped to the motor limits.
+
+    Returns the four speeds and whether any was clipped.
+    """
+    a = u1_n / (4.0 * model.k_f_n_s2)
+    b2 = u2_n / (2.0 * model.k_f_n_s2)
+    b3 = u3_n / (2.0 * model.k_f_n_s2)
+    d = u4_nm / (4.0 * model.k_m_nm_s2)
+    sq = (a + b3 + d, a + b2 - d, a - b3 + d, a - b2 - d)
+    lo = model.omega_min_rad_s * model.omega_min_rad_s
+    hi = model.omega_max_rad_s * model.omega_max_rad_s
+    clipped = False
+    out = []
+    for v in sq:
+        if v < lo:
+            v, clipped = lo, True
+        elif v > hi:
+            v, clipped = hi, True
+        out.append(math.sqrt(v))
+    return (out[0], out[1], out[2], out[3]), clipped
+
+
+class CascadeController:
+    """Sliding-mode altitude/yaw, SM + DSC horizontal, SM attitude (Section IV)."""
+
+    def __init__(self, model: NominalModel, gains: ControllerGains) -> None:
+        self.model = model
+        self.gains = gains
+        self.reset()
+
+    def reset(self) -> None:
+        """DSC filters to zero (eq. 9), no previous step, rotors balanced."""
+        self.theta_d_rad = 0.0  # eq. 9: theta_d(0) = 0
+        self.phi_d_rad = 0.0  # eq. 9: phi_d(0) = 0
+        self._last_time_us: int | None = None
+        self._bar_prev = (0.0, 0.0)
+        self._rotor_sum_rad_s = 0.0
+        self._alpha_cache: tuple[float, float, float] = (-1.0, 0.0, 0.0)
+
+    def set_gains(self, gains: ControllerGains) -> None:
+        """Takes effect on the next step; the filter states are kept."""
+        self.gains = gains
+        self._alpha_cache = (-1.0, 0.0, 0.0)
+
+    def set_model(self, model: NominalModel) -> None:
+        """Change the nominal model; takes effect on the next step."""
+        self.model = model
+
+    def _alphas(self, dt: float) -> tuple[float, float]:
+        cached_dt, a_th, a_ph = self._alpha_cache
+        if dt != cached_dt:
+            a_th = math.exp(-dt / self.gains.tau_theta_s)
+            a_ph = math.exp(-dt / self.gains.tau_phi_s)
+            self._alpha_cache = (dt, a_th, a_ph)
+        return a_th, a_ph
+
+    def step(self, state: VehicleState, ref: Reference) -> ControlOutput:
+        m = self.model
+        g = self.gains
+        mass = m.mass_kg
+        ix, iy, iz = m.ixx_kg_m2, m.iyy_kg_m2, m.izz_kg_m2
+        ct, cr, arm, ir = m.c_t_n_s_m, m.c_r_nm_s2, m.arm_m, m.rotor_inertia_kg_m2
+        (_, n, e, d, phi, th, psi, vn, ve, vd, p, q, r) = state
+
+        # Euler rates from body rates, Theta_dot = R_v^-1 omega (eq. 2 / eq. 17).
+        sf, cf = math.sin(phi), math.cos(phi)
+        cth = math.cos(th)
+        b = sf * q + cf * r
+        phi_dot = p + b * math.tan(th)
+        th_dot = cf * q - sf * r
+        psi_dot = b / cth
+
+        # Tracking errors and their rates (Section IV).
+        ez, ez_dot = d - ref.down_m, vd - ref.v_down_m_s
+        ex, ex_dot = n - ref.north_m, vn - ref.v_north_m_s
+        ey, ey_dot = e - ref.east_m, ve - ref.v_east_m_s
+        epsi, epsi_dot = psi - ref.yaw_rad, psi_dot - ref.yaw_rate_rad_s
+
+        # Altitude, eq. 5 with the sign of D3: U1 = m/(c phi c theta)[g - c_t V_Z/m - Zdd_d + lam e_Z' + eta sgn S_Z].
+        gz = g.z
+        s_z = ez_dot + gz.lam * ez  # eq. 3
+        u1 = (
+            mass
+            / (cf * cth)
+            * (m.g_m_s2 - ct / mass * vd - ref.a_down_m_s2 + gz.lam * ez_dot + smoothed_signum(s_z, gz))
+        )
+        u1_min = 4.0 * m.k_f_n_s2 * m.omega_min_rad_s**2  # eq. 1 limits
+        u1_max = 4.0 * m.k_f_n_s2 * m.omega_max_rad_s**2
+        u1 = min(max(u1, u1_min), u1_max)
+
+        # Yaw, eq. 5 as printed, with rotational drag as omega|omega| (D2).
+        gy = g.yaw
+        s_psi = epsi_dot + gy.lam * epsi  # eq. 3
+        u4 = iz * (
+            -(ix - iy) / iz * p * q
+            + cr / iz * r * abs(r)
+            + ref.yaw_accel_rad_s2
+            - gy.lam * epsi_dot
+            - smoothed_signum(s_psi, gy)
+        )
+
+        # Horizontal synthetic controls, eq. 8 with the sign of D4.
+        gx_, gy_ = g.x, g.y
+        s_x = ex_dot + gx_.lam * ex  # eq. 3
+        s_y = ey_dot + gy_.lam * ey
+        k = mass / u1
+        ax = k * (-ct / mass * vn - ref.a_north_m_s2 + gx_.lam * ex_dot + smoothed_signum(s_x, gx_))
+        ay = k * (-ct / mass * ve - ref.a_east_m_s2 + gy_.lam * ey_dot + smoothed_signum(s_y, gy_))
+        sp, cp = math.sin(psi), math.cos(psi)
+        theta_bar = cp * ax + sp * ay  # R(psi) = [[c psi, s psi], [s psi, -c psi]] (eq. 8)
+        phi_bar = sp * ax - cp * ay
+        lim = g.max_tilt_rad  # C1
+        theta_bar = min(max(theta_bar, -lim), lim)
+        phi_bar = min(max(phi_bar, -lim), lim)
+
+        # DSC filters: eq. 9 advanced over the last interval with the previous
+        # synthetic control held (exact ZOH, C2), then eq. 11 for the rates.
+        theta_d, phi_d = self.theta_d_rad, self.phi_d_rad
+        last = self._last_time_us
+        if last is not None and state.time_us > last:
+            a_th, a_ph = self._alphas((state.time_us - last) * 1e-6)
+            prev_th, prev_ph = self._bar_prev
+            theta_d = prev_th + (theta_d - prev_th) * a_th
+            phi_d = prev_ph + (phi_d - prev_ph) * a_ph
+        if last is None or state.time_us > last:
+            self.theta_d_rad, self.phi_d_rad = theta_d, phi_d
+            self._bar_prev = (theta_bar, phi_bar)
+            self._last_time_us = state.time_us
+        theta_d_dot = (theta_bar - theta_d) / g.tau_theta_s  # eq. 11
+        phi_d_dot = (phi_bar - phi_d) / g.tau_phi_s
+
+        # Attitude, eq. 12 (D5 for the gyro sign in U3, D2 for the drag).
+        omega_r = self._rotor_sum_rad_s
+        gp, gr = g.pitch, g.roll
+        s_th = th_dot + gp.lam * (th - theta_d)  # eq. 3: S_theta = theta_dot + lam e_theta
+        s_ph = phi_dot + gr.lam * (phi - phi_d)
+        u3 = (
+            iy
+            / arm
+            * (
+                -(iz - ix) / iy * p * r
+                - ir / iy * omega_r * p
+                + cr / iy * q * abs(q)
+                - gp.lam * (th_dot - theta_d_dot)
+                - smoothed_signum(s_th, gp)
+            )
+        )
+        u2 = (
+            ix
+            / arm
+            * (
+                -(iy - iz) / ix * q * r
+                + ir / ix * omega_r * q
+                + cr / ix * p * abs(p)
+                - gr.lam * (phi_dot - phi_d_dot)
+                - smoothed_signum(s_ph, gr)
+            )
+        )
+
+        speeds, clipped = allocate(m, u1, u2, u3, u4)
+        self._rotor_sum_rad_s = -speeds[0] + speeds[1] - speeds[2] + speeds[3]
+
+        return ControlOutput(
+            MotorCommand(state.time_us, *speeds), u1, u2, u3, u4, theta_bar, phi_bar, theta_d, phi_d, clipped
+        )

@@ -1,0 +1,69 @@
+"""The ``dscquad`` command line: run, sitl, autopilot, replay, fly, sweep."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from dscquad.types import RunOutcome
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from missions.runner import run_in_process, write_outputs
+    from missions.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    if args.in_process:
+        record = run_in_process(scenario)
+    else:
+        from missions.two_process import run_two_process
+
+        record = run_two_process(scenario, instance=args.instance, timeout_s=args.timeout)
+    metrics = write_outputs(record, args.out)
+    print(f"{scenario.name}: {record.outcome.value} -> {args.out}/timeseries.csv, {args.out}/metrics.json")
+    if "max_error_m" in metrics:
+        e = metrics["max_error_m"]
+        print(f"  max |e| over [3 s, end]: x {e['x']:.4g} m, y {e['y']:.4g} m, z {e['z']:.4g} m")
+    if record.outcome is not RunOutcome.COMPLETED:
+        print(f"  {record.detail}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="dscquad", description=__doc__)
+    sub = ap.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run one scenario and write timeseries.csv + metrics.json")
+    run.add_argument("scenario", help="a built-in scenario name or a path to a .toml file")
+    run.add_argument("--out", required=True, help="output folder")
+    run.add_argument("--in-process", action="store_true", help="simulator and autopilot in this process")
+    run.add_argument("--instance", type=int, default=0, help="port offset for the two processes")
+    run.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for a silent peer")
+    run.set_defaults(func=_cmd_run)
+    for name, module in (("sitl", "sitl.process"), ("autopilot", "autopilot.process"), ("replay", "missions.replay")):
+        p = sub.add_parser(name, help=f"see python -m {module.split('.')[0]} --help", add_help=False)
+        p.add_argument("rest", nargs=argparse.REMAINDER)
+        p.set_defaults(func=None, module=module)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from dscquad.params import ParamError
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        if args.func is None:
+            import importlib
+
+            return int(importlib.import_module(args.module).main(args.rest) or 0)
+        return int(args.func(args))
+    except ParamError as exc:  # includes ScenarioError
+        print(f"dscquad: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,50 @@
+"""Frames, angles, motor numbering and units used everywhere in dscquad.
+
+This is the one place these conventions are written down; every other module
+follows them and says so by name (``_ned``, ``_body``, ``_rad``, ``_m_s``...).
+
+World frame W
+    North-East-Down (NED), fixed, inertial.  ``north_m``, ``east_m``,
+    ``down_m`` are the paper's X, Y, Z.  Altitude above the origin is
+    ``-down_m``.  Gravity is ``+g`` along down (paper eq. 2, g = [0 0 g]^T).
+
+Body frame B
+    Forward-Right-Down (FRD), origin at the centre of gravity.  Thrust acts
+    along ``-z_B`` (up when level).  ``omega_body_rad_s = (p, q, r)`` is the
+    paper's omega = [omega_x omega_y omega_z]^T, expressed in B.
+
+Euler angles
+    Z-Y-X (yaw psi, then pitch theta, then roll phi), aerospace convention:
+    R_B->W = Rz(psi) Ry(theta) Rx(phi), the matrix printed under eq. 2.
+    Positive roll = right side down, positive pitch = nose up, positive yaw =
+    nose towards east (clockwise seen from above).  Euler rates relate to body
+    rates by omega = R_v Theta_dot (paper eq. 2); singular at theta = +-90 deg.
+
+Motor numbering ("+" configuration), from paper eq. 1
+    U2 = k_f (w2^2 - w4^2) is a positive roll torque, U3 = k_f (w1^2 - w3^2)
+    a positive pitch torque, and a thrust along -z_B at body position r gives
+    torque r x F.  Hence:
+
+    ====== ============= ====================== ===========================
+    motor  position (B)  spin, seen from above  sign in Omega and U4
+    ====== ============= ====================== ===========================
+    1      front (+x)    counter-clockwise      U4: +k_m, Omega: -w1
+    2      left  (-y)    clockwise              U4: -k_m, Omega: +w2
+    3      back  (-x)    counter-clockwise      U4: +k_m, Omega: -w3
+    4      right (+y)    clockwise              U4: -k_m, Omega: +w4
+    ====== ============= ====================== ===========================
+
+    Omega = -w1 + w2 - w3 + w4 is the rotors' net angular speed about +z_B
+    (down), so the rotor angular momentum is h = I_r * Omega * z_B.  A rotor
+    spinning counter-clockwise seen from above turns about -z_B and its drag
+    torque on the body is about +z_B: hence the +k_m on motors 1 and 3.
+
+Units
+    SI throughout: m, s, kg, N, rad, rad/s.  Degrees appear only in scenario
+    files and user-facing reports, and always carry ``_deg`` in their name.
+    Simulation time crosses process boundaries as integer microseconds
+    (``time_us``) so that k * dt never drifts.
+"""
+
+G_M_S2: float = 9.81
+"""Gravitational acceleration used by the paper (eq. 14), m/s^2."""

@@ -1,0 +1,86 @@
+"""Metrics of a run, computed from its table (missions.runner.COLUMNS)."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from missions.runner import RunRecord
+
+#: Metrics window starts here (the paper's transient ends within 3 s).
+WINDOW_START_S = 3.0
+#: Horizontal settling band (issue 2: 0.05 m).
+SETTLE_BAND_M = 0.05
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def settle_time(t: np.ndarray, ex: np.ndarray, ey: np.ndarray, band: float = SETTLE_BAND_M) -> float | None:
+    """First time after which |e_X| and |e_Y| both stay under ``band``; None if never."""
+    outside = np.flatnonzero((np.abs(ex) >= band) | (np.abs(ey) >= band))
+    if outside.size == 0:
+        return float(t[0]) if t.size else None
+    last = int(outside[-1])
+    return float(t[last + 1]) if last + 1 < t.size else None
+
+
+def _f(x: Any) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def compute_metrics(record: RunRecord) -> dict[str, Any]:
+    sc = record.scenario
+    col = record.column
+    out: dict[str, Any] = {
+        "scenario": sc.name,
+        "outcome": record.outcome.value,
+        "detail": record.detail,
+        "steps": int(record.table.shape[0]),
+        "planned_steps": sc.steps,
+        "dt_s": sc.run.dt_s,
+        "window_s": [WINDOW_START_S, sc.run.duration_s],
+    }
+    out.update(record.extra)
+    if record.table.shape[0] == 0:
+        return out
+    t = col("t")
+    w = t >= WINDOW_START_S - 1e-9
+    errors = {"x": col("x") - col("x_d"), "y": col("y") - col("y_d"), "z": col("z") - col("z_d")}
+    if w.any():
+        out["rms_error_m"] = {k: _f(np.sqrt(np.mean(e[w] ** 2))) for k, e in errors.items()}
+        out["max_error_m"] = {k: _f(np.max(np.abs(e[w]))) for k, e in errors.items()}
+        out["mean_abs_error_m"] = {k: _f(np.mean(np.abs(e[w]))) for k, e in errors.items()}
+        yaw_err = wrap_angle(col("psi") - col("psi_d"))
+        out["max_yaw_error_deg"] = _f(np.degrees(np.max(np.abs(yaw_err[w]))))
+    out["settle_time_xy_s"] = settle_time(t, errors["x"], errors["y"])
+    p = sc.plant
+    kf, km, wmin, wmax = p.k_f_n_s2, p.k_m_nm_s2, p.omega_min_rad_s, p.omega_max_rad_s
+    limits = {  # eq. 1
+        "u1": (4 * kf * wmin**2, 4 * kf * wmax**2),
+        "u2": (-kf * wmax**2, kf * wmax**2),
+        "u3": (-kf * wmax**2, kf * wmax**2),
+        "u4": (-2 * km * wmax**2, 2 * km * wmax**2),
+    }
+    out["max_abs_u"] = {
+        k: {"value": _f(np.max(np.abs(col(k)))), "limit_low": lo, "limit_high": hi, "unit": "N m" if k == "u4" else "N"}
+        for k, (lo, hi) in limits.items()
+    }
+    out["clipped_fraction"] = _f(np.mean(col("clipped")))
+    out["dsc_lag_rms_rad"] = {
+        "theta": _f(np.sqrt(np.mean((col("theta_d") - col("theta_bar")) ** 2))),
+        "phi": _f(np.sqrt(np.mean((col("phi_d") - col("phi_bar")) ** 2))),
+    }
+    # Fig. 5's point: the DSC filter output changes far less step to step than its input.
+    d_bar = np.std(np.diff(col("theta_bar"))), np.std(np.diff(col("phi_bar")))
+    d_d = np.std(np.diff(col("theta_d"))), np.std(np.diff(col("phi_d")))
+    out["dsc_smoothing_ratio"] = {
+        "theta": _f(d_d[0] / d_bar[0]) if d_bar[0] > 0 else None,
+        "phi": _f(d_d[1] / d_bar[1]) if d_bar[1] > 0 else None,
+    }
+    return out

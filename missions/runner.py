@@ -1,0 +1,224 @@
+"""Run a scenario in one process, record it, and write timeseries.csv + metrics.json.
+
+The in-process run is the reference ("truth") for the two-process run: the
+same :class:`sitl.simulator.Simulator` and :class:`autopilot.flight.FlightCore`
+objects, with the transport replaced by an optional :class:`Wire` that applies
+the same float32 quantisation as the MAVLink link.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from autopilot.flight import FlightCore
+from dscquad.types import MotorCommand, RunOutcome, VehicleState
+from missions.metrics import compute_metrics
+from missions.scenario import Scenario
+from sitl.model import ModelDiverged
+from sitl.simulator import Simulator
+
+#: Columns of the truth log (SITL side), after t.
+TRUTH_COLUMNS = (
+    "x",
+    "y",
+    "z",
+    "phi",
+    "theta",
+    "psi",
+    "vx",
+    "vy",
+    "vz",
+    "p",
+    "q",
+    "r",
+    "clipped",
+)
+#: Columns of the controller log (autopilot side), after t.
+CONTROL_COLUMNS = (
+    "x_d",
+    "y_d",
+    "z_d",
+    "psi_d",
+    "u1",
+    "u2",
+    "u3",
+    "u4",
+    "theta_bar",
+    "phi_bar",
+    "theta_d",
+    "phi_d",
+    "omega1",
+    "omega2",
+    "omega3",
+    "omega4",
+)
+COLUMNS = ("t", *TRUTH_COLUMNS, *CONTROL_COLUMNS)
+UNITS = {
+    "t": "s",
+    "x": "m",
+    "y": "m",
+    "z": "m",
+    "phi": "rad",
+    "theta": "rad",
+    "psi": "rad",
+    "vx": "m/s",
+    "vy": "m/s",
+    "vz": "m/s",
+    "p": "rad/s",
+    "q": "rad/s",
+    "r": "rad/s",
+    "clipped": "1",
+    "x_d": "m",
+    "y_d": "m",
+    "z_d": "m",
+    "psi_d": "rad",
+    "u1": "N",
+    "u2": "N",
+    "u3": "N",
+    "u4": "N m",
+    "theta_bar": "rad",
+    "phi_bar": "rad",
+    "theta_d": "rad",
+    "phi_d": "rad",
+    "omega1": "rad/s",
+    "omega2": "rad/s",
+    "omega3": "rad/s",
+    "omega4": "rad/s",
+}
+
+
+class Wire(Protocol):
+    """What a transport does to the values it carries (e.g. float32 quantisation)."""
+
+    def state(self, state: VehicleState) -> VehicleState: ...
+
+    def command(self, command: MotorCommand) -> MotorCommand: ...
+
+
+@dataclass
+class RunRecord:
+    """A finished (or stopped) run: the per-step table and why it ended."""
+
+    scenario: Scenario
+    table: np.ndarray  # rows: steps, columns: COLUMNS
+    outcome: RunOutcome
+    detail: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def column(self, name: str) -> np.ndarray:
+        return self.table[:, COLUMNS.index(name)]
+
+
+def truth_row(time_us: int, truth: VehicleState, clipped: bool) -> tuple[float, ...]:
+    return (time_us * 1e-6, *truth[1:], 1.0 if clipped else 0.0)
+
+
+def control_row(ref: Any, out: Any) -> tuple[float, ...]:
+    c = out.command
+    return (
+        ref.north_m,
+        ref.east_m,
+        ref.down_m,
+        ref.yaw_rad,
+        out.u1_n,
+        out.u2_n,
+        out.u3_n,
+        out.u4_nm,
+        out.theta_bar_rad,
+        out.phi_bar_rad,
+        out.theta_d_rad,
+        out.phi_d_rad,
+        c.omega_1_rad_s,
+        c.omega_2_rad_s,
+        c.omega_3_rad_s,
+        c.omega_4_rad_s,
+    )
+
+
+def make_simulator(scenario: Scenario) -> Simulator:
+    return Simulator(scenario.plant, scenario.run.dt_s, scenario.initial.to_state(), scenario.wind, scenario.noise)
+
+
+def make_flight(scenario: Scenario) -> FlightCore:
+    return FlightCore(scenario.nominal, scenario.gains, scenario.reference)
+
+
+def run_in_process(scenario: Scenario, wire: Wire | None = None) -> RunRecord:
+    """Fly the scenario with simulator and autopilot cores in this process."""
+    sim = make_simulator(scenario)
+    flight = make_flight(scenario)
+    rows: list[tuple[float, ...]] = []
+    append = rows.append
+    outcome, detail = RunOutcome.COMPLETED, ""
+    try:
+        for _ in range(scenario.steps):
+            truth = sim.truth
+            measured = sim.sensors.measure(truth)
+            if wire is not None:
+                measured = wire.state(measured)
+            ref, out = flight.control(measured)
+            command = out.command if wire is None else wire.command(out.command)
+            inputs = sim.advance(command)
+            append(truth_row(truth.time_us, truth, inputs.clipped) + control_row(ref, out))
+        sim.model.check_sane()
+    except ModelDiverged as exc:
+        outcome, detail = RunOutcome.DIVERGED, str(exc)
+    table = np.array(rows, dtype=float) if rows else np.zeros((0, len(COLUMNS)))
+    return RunRecord(scenario, table, outcome, detail)
+
+
+def _atomic_write(path: Path, write: Any) -> None:
+    """Write via a temporary file in the same folder and rename: never half-written."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            write(fh)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_outputs(record: RunRecord, out_dir: str | Path) -> dict[str, Any]:
+    """Write DIR/timeseries.csv and DIR/metrics.json; return the metrics."""
+    out = Path(out_dir)
+    metrics = compute_metrics(record)
+
+    def csv(fh: Any) -> None:
+        fh.write(",".join(COLUMNS) + "\n")
+        np.savetxt(fh, record.table, delimiter=",", fmt="%.10g")
+
+    def js(fh: Any) -> None:
+        json.dump(metrics, fh, indent=2, allow_nan=False, default=_json_default)
+        fh.write("\n")
+
+    _atomic_write(out / "timeseries.csv", csv)
+    _atomic_write(out / "metrics.json", js)
+    return metrics
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    raise TypeError(f"not JSON-serialisable: {o!r}")
+
+
+def read_timeseries(path: str | Path) -> dict[str, np.ndarray]:
+    """Read a timeseries.csv back into named columns."""
+    with open(path, encoding="utf-8") as fh:
+        header = fh.readline().strip().split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return {name: data[:, i] for i, name in enumerate(header)}
+
+
+def finite_or_none(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None

@@ -1,0 +1,257 @@
+"""The paper's full quadrotor model (eq. 1-2) as a pure, clock-free object.
+
+One step is a pipeline, as in PX4's SIH::
+
+    read_motors -> forces_and_torques -> equations_of_motion (RK4) -> truth
+
+``read_motors`` clips the commanded speeds to the motor limits and applies
+eq. 1 to what the clipped motors give; the resulting U and the rotor speed sum
+Omega are held over the step (zero-order hold), as they are across the MAVLink
+link.  ``equations_of_motion`` is eq. 2 with three departures from the print,
+each explained in docs/model.md:
+
+* Euler's rigid-body term is ``-omega x (I omega)`` (the print has ``+``);
+* rotational drag is ``-c_r omega|omega|`` so that it opposes the rotation;
+* translational drag acts on the airspeed, ``-c_t (V - V_wind)``.
+
+Frames and motor numbering: :mod:`dscquad.conventions`.  Sensors (noise) are
+in :mod:`sitl.sensors`; this module only knows the ground truth.
+
+The hot loop uses plain float math: numpy on 3-vectors is ~20x slower here.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from dscquad.types import MotorCommand, VehicleState
+from sitl.params import PlantParams
+
+State12 = tuple[float, float, float, float, float, float, float, float, float, float, float, float]
+
+
+class MotorInputs(NamedTuple):
+    """What the motors deliver over one step (eq. 1), after clipping."""
+
+    u1_n: float
+    """Total thrust U1, N (along -z_B)."""
+    u2_n: float
+    """Roll force U2, N; roll torque is U2 * l."""
+    u3_n: float
+    """Pitch force U3, N; pitch torque is U3 * l."""
+    u4_nm: float
+    """Yaw torque U4, N m."""
+    rotor_sum_rad_s: float
+    """Omega = -w1 + w2 - w3 + w4, rad/s (signed about +z_B)."""
+    clipped: bool
+    """True if any commanded speed was outside [omega_min, omega_max]."""
+
+
+class ModelDiverged(RuntimeError):
+    """The state became non-finite or left the sane envelope."""
+
+
+def rotation_body_to_world(roll_rad: float, pitch_rad: float, yaw_rad: float) -> list[list[float]]:
+    """R_B->W, the matrix printed under eq. 2 (Z-Y-X Euler)."""
+    sf, cf = math.sin(roll_rad), math.cos(roll_rad)
+    st, ct = math.sin(pitch_rad), math.cos(pitch_rad)
+    sp, cp = math.sin(yaw_rad), math.cos(yaw_rad)
+    return [
+        [ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp],
+        [ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp],
+        [-st, sf * ct, cf * ct],
+    ]
+
+
+def euler_rate_matrix(roll_rad: float, pitch_rad: float) -> list[list[float]]:
+    """R_v of eq. 2: omega_body = R_v Theta_dot."""
+    sf, cf = math.sin(roll_rad), math.cos(roll_rad)
+    st, ct = math.sin(pitch_rad), math.cos(pitch_rad)
+    return [[1.0, 0.0, -st], [0.0, cf, sf * ct], [0.0, -sf, cf * ct]]
+
+
+def euler_rates(roll_rad: float, pitch_rad: float, p: float, q: float, r: float) -> tuple[float, float, float]:
+    """Theta_dot = R_v^-1 omega (eq. 2, second line)."""
+    sf, cf = math.sin(roll_rad), math.cos(roll_rad)
+    ct = math.cos(pitch_rad)
+    a = sf * q + cf * r
+    return p + a * math.tan(pitch_rad), cf * q - sf * r, a / ct
+
+
+def read_motors(params: PlantParams, command: MotorCommand) -> MotorInputs:
+    """Clip the commanded speeds to the motor limits and apply eq. 1."""
+    lo, hi = params.omega_min_rad_s, params.omega_max_rad_s
+    w1, w2, w3, w4 = command.speeds()
+    clipped = False
+    if not (lo <= w1 <= hi and lo <= w2 <= hi and lo <= w3 <= hi and lo <= w4 <= hi):
+        clipped = True
+        # NaN compares false everywhere: min/max would pass it through, so map it to lo.
+        w1 = lo if w1 != w1 else min(max(w1, lo), hi)
+        w2 = lo if w2 != w2 else min(max(w2, lo), hi)
+        w3 = lo if w3 != w3 else min(max(w3, lo), hi)
+        w4 = lo if w4 != w4 else min(max(w4, lo), hi)
+    s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
+    kf, km = params.k_f_n_s2, params.k_m_nm_s2
+    return MotorInputs(
+        u1_n=kf * (s1 + s2 + s3 + s4),  # eq. 1, row 1
+        u2_n=kf * (s2 - s4),  # eq. 1, row 2
+        u3_n=kf * (s1 - s3),  # eq. 1, row 3
+        u4_nm=km * (s1 - s2 + s3 - s4),  # eq. 1, row 4
+        rotor_sum_rad_s=-w1 + w2 - w3 + w4,  # Omega, Section III
+        clipped=clipped,
+    )
+
+
+class QuadrotorModel:
+    """Ground-truth rigid-body state stepped by fixed-step RK4.
+
+    Pure: no I/O, no wall clock.  Time advances only through :meth:`step`.
+    """
+
+    #: Beyond these the run is declared diverged (a NaN, or a state no real flight reaches).
+    MAX_POSITION_M = 1e4
+    MAX_SPEED_M_S = 1e3
+    MAX_RATE_RAD_S = 1e3
+    MAX_TILT_RAD = math.radians(89.0)
+
+    def __init__(self, params: PlantParams, dt_s: float, initial: VehicleState) -> None:
+        if not (0.0 < dt_s <= 0.1):
+            raise ValueError(f"dt_s = {dt_s!r}: expected a step in (0, 0.1] s")
+        self.params = params
+        self.dt_s = dt_s
+        self.dt_us = round(dt_s * 1e6)
+        if abs(self.dt_us * 1e-6 - dt_s) > 1e-12:
+            raise ValueError(f"dt_s = {dt_s!r}: expected a whole number of microseconds")
+        self.time_us = initial.time_us
+        self._x: State12 = initial.values()  # type: ignore[assignment]
+        p = params
+        # Constants for the hot loop, unpacked once.
+        self._c = (
+            p.c_t_n_s_m / p.mass_kg,
+            1.0 / p.mass_kg,
+            p.g_m_s2,
+            p.ixx_kg_m2,
+            p.iyy_kg_m2,
+            p.izz_kg_m2,
+            p.c_r_nm_s2,
+            p.arm_m,
+            p.rotor_inertia_kg_m2,
+        )
+        self.last_inputs: MotorInputs | None = None
+
+    @property
+    def state(self) -> VehicleState:
+        return VehicleState(self.time_us, *self._x)
+
+    def set_state(self, state: VehicleState) -> None:
+        self.time_us = state.time_us
+        self._x = state.values()  # type: ignore[assignment]
+
+    def forces_and_torques(self, inputs: MotorInputs) -> tuple[float, float, float, float, float]:
+        """Body thrust, body torques and rotor momentum held over the step.
+
+        Returns (U1 N, tau_x N m, tau_y N m, tau_z N m, h = I_r Omega N m s).
+        """
+        arm = self._c[7]
+        return (
+            inputs.u1_n,
+            inputs.u2_n * arm,  # eq. 2: [U2 l, U3 l, U4]
+            inputs.u3_n * arm,
+            inputs.u4_nm,
+            self._c[8] * inputs.rotor_sum_rad_s,
+        )
+
+    def step(self, command: MotorCommand, wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> MotorInputs:
+        """Advance one dt with the command and wind held over the step (ZOH)."""
+        inputs = read_motors(self.params, command)
+        u1, tx, ty, tz, h = self.forces_and_torques(inputs)
+        self._x = self.equations_of_motion(self._x, u1, tx, ty, tz, h, wind_ned_m_s)
+        self.time_us += self.dt_us
+        self.last_inputs = inputs
+        return inputs
+
+    def equations_of_motion(
+        self,
+        x: State12,
+        u1: float,
+        tx: float,
+        ty: float,
+        tz: float,
+        h: float,
+        wind_ned_m_s: tuple[float, float, float],
+    ) -> State12:
+        """One classical RK4 step of eq. 2 with the inputs held constant."""
+        dt = self.dt_s
+        f = self._derivative
+        c = self._c
+        wn, we, wd = wind_ned_m_s
+        k1 = f(x, u1, tx, ty, tz, h, wn, we, wd, c)
+        hd = 0.5 * dt
+        x2 = tuple([a + hd * b for a, b in zip(x, k1)])
+        k2 = f(x2, u1, tx, ty, tz, h, wn, we, wd, c)
+        x3 = tuple([a + hd * b for a, b in zip(x, k2)])
+        k3 = f(x3, u1, tx, ty, tz, h, wn, we, wd, c)
+        x4 = tuple([a + dt * b for a, b in zip(x, k3)])
+        k4 = f(x4, u1, tx, ty, tz, h, wn, we, wd, c)
+        d6 = dt / 6.0
+        return tuple(  # type: ignore[return-value]
+            [a + d6 * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+        )
+
+    @staticmethod
+    def _derivative(
+        x: tuple[float, ...],
+        u1: float,
+        tx: float,
+        ty: float,
+        tz: float,
+        h: float,
+        wn: float,
+        we: float,
+        wd: float,
+        c: tuple[float, ...],
+    ) -> tuple[float, ...]:
+        """Eq. 2 (with the departures listed in the module docstring)."""
+        _, _, _, phi, th, psi, vn, ve, vd, p, q, r = x
+        ct_m, inv_m, g, ix, iy, iz, cr, _, _ = c
+        sf, cf = math.sin(phi), math.cos(phi)
+        st, cth = math.sin(th), math.cos(th)
+        sp, cp = math.sin(psi), math.cos(psi)
+        a_thrust = u1 * inv_m
+        # eq. 2, line 3: V_dot = g + (1/m)(-c_t (V - V_wind) - R_B->W [0 0 U1]^T)
+        an = -ct_m * (vn - wn) - (cf * st * cp + sf * sp) * a_thrust
+        ae = -ct_m * (ve - we) - (cf * st * sp - sf * cp) * a_thrust
+        ad = g - ct_m * (vd - wd) - (cf * cth) * a_thrust
+        # eq. 2, line 2: Theta_dot = R_v^-1 omega
+        b = sf * q + cf * r
+        # eq. 2, line 4, with Euler's term -omega x (I omega) (docs/model.md, D1)
+        # and rotational drag -c_r omega|omega| (D2); gyro term -omega x (I_r Omega z_B).
+        return (
+            vn,
+            ve,
+            vd,
+            p + b * st / cth,
+            cf * q - sf * r,
+            b / cth,
+            an,
+            ae,
+            ad,
+            ((iy - iz) * q * r - h * q - cr * p * abs(p) + tx) / ix,
+            ((iz - ix) * p * r + h * p - cr * q * abs(q) + ty) / iy,
+            ((ix - iy) * p * q - cr * r * abs(r) + tz) / iz,
+        )
+
+    def check_sane(self) -> None:
+        """Raise ModelDiverged if the truth is non-finite or beyond sane bounds."""
+        x = self._x
+        if not all(math.isfinite(v) for v in x):
+            raise ModelDiverged(f"non-finite state at t = {self.time_us * 1e-6:.3f} s: {x}")
+        if max(abs(x[0]), abs(x[1]), abs(x[2])) > self.MAX_POSITION_M:
+            raise ModelDiverged(f"position beyond {self.MAX_POSITION_M} m at t = {self.time_us * 1e-6:.3f} s")
+        if max(abs(x[6]), abs(x[7]), abs(x[8])) > self.MAX_SPEED_M_S:
+            raise ModelDiverged(f"speed beyond {self.MAX_SPEED_M_S} m/s at t = {self.time_us * 1e-6:.3f} s")
+        if max(abs(x[9]), abs(x[10]), abs(x[11])) > self.MAX_RATE_RAD_S:
+            raise ModelDiverged(f"body rate beyond {self.MAX_RATE_RAD_S} rad/s at t = {self.time_us * 1e-6:.3f} s")
+        if abs(x[4]) > self.MAX_TILT_RAD:
+            raise ModelDiverged(f"pitch beyond 89 deg (Euler singularity) at t = {self.time_us * 1e-6:.3f} s")
