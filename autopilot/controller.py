@@ -87,7 +87,22 @@ def allocate(
 class CascadeController:
     """Sliding-mode altitude/yaw, SM + DSC horizontal, SM attitude (Section IV)."""
 
-    def __init__(self, model: NominalModel, gains: ControllerGains) -> None:
+    #: Departures that :data:`printed_signs` can undo, to show why they are needed.
+    DEPARTURES = ("D3", "D4", "D5")
+
+    def __init__(
+        self, model: NominalModel, gains: ControllerGains, printed_signs: frozenset[str] = frozenset()
+    ) -> None:
+        """``printed_signs`` names departures (D3, D4, D5) to *undo*, using the sign as printed.
+
+        Only for tests and docs that demonstrate why the departures are needed.
+        """
+        unknown = set(printed_signs) - set(self.DEPARTURES)
+        if unknown:
+            raise ValueError(f"printed_signs: unknown {sorted(unknown)}; expected some of {self.DEPARTURES}")
+        self._sign_u1 = -1.0 if "D3" in printed_signs else 1.0
+        self._sign_eq8 = -1.0 if "D4" in printed_signs else 1.0
+        self._sign_gyro_u3 = 1.0 if "D5" in printed_signs else -1.0
         self.model = model
         self.gains = gains
         self.reset()
@@ -144,7 +159,8 @@ class CascadeController:
         gz = g.z
         s_z = ez_dot + gz.lam * ez  # eq. 3
         u1 = (
-            mass
+            self._sign_u1
+            * mass
             / (cf * cth)
             * (m.g_m_s2 - ct / mass * vd - ref.a_down_m_s2 + gz.lam * ez_dot + smoothed_signum(s_z, gz))
         )
@@ -167,7 +183,7 @@ class CascadeController:
         gx_, gy_ = g.x, g.y
         s_x = ex_dot + gx_.lam * ex  # eq. 3
         s_y = ey_dot + gy_.lam * ey
-        k = mass / u1
+        k = self._sign_eq8 * mass / u1
         ax = k * (-ct / mass * vn - ref.a_north_m_s2 + gx_.lam * ex_dot + smoothed_signum(s_x, gx_))
         ay = k * (-ct / mass * ve - ref.a_east_m_s2 + gy_.lam * ey_dot + smoothed_signum(s_y, gy_))
         sp, cp = math.sin(psi), math.cos(psi)
@@ -203,7 +219,7 @@ class CascadeController:
             / arm
             * (
                 -(iz - ix) / iy * p * r
-                - ir / iy * omega_r * p
+                + self._sign_gyro_u3 * ir / iy * omega_r * p
                 + cr / iy * q * abs(q)
                 - gp.lam * (th_dot - theta_d_dot)
                 - smoothed_signum(s_th, gp)

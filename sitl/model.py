@@ -79,18 +79,35 @@ def euler_rates(roll_rad: float, pitch_rad: float, p: float, q: float, r: float)
     return p + a * math.tan(pitch_rad), cf * q - sf * r, a / ct
 
 
+def _clip_motor(w: float, lo: float, hi: float) -> tuple[float, bool]:
+    """A commanded speed <= 0 stops the motor (disarmed, ESC timeout); NaN stops it and counts as clipped."""
+    if w != w:
+        return 0.0, True
+    if w <= 0.0:
+        return 0.0, False
+    if w < lo:
+        return lo, True
+    if w > hi:
+        return hi, True
+    return w, False
+
+
 def read_motors(params: PlantParams, command: MotorCommand) -> MotorInputs:
-    """Clip the commanded speeds to the motor limits and apply eq. 1."""
+    """Clip the commanded speeds to the motor limits and apply eq. 1.
+
+    A speed inside [omega_min, omega_max] is applied as it is; one outside is
+    clipped to the nearer limit and the step is flagged ``clipped``.  A speed of
+    zero or below means the motor is stopped (not clipping).
+    """
     lo, hi = params.omega_min_rad_s, params.omega_max_rad_s
     w1, w2, w3, w4 = command.speeds()
     clipped = False
     if not (lo <= w1 <= hi and lo <= w2 <= hi and lo <= w3 <= hi and lo <= w4 <= hi):
-        clipped = True
-        # NaN compares false everywhere: min/max would pass it through, so map it to lo.
-        w1 = lo if w1 != w1 else min(max(w1, lo), hi)
-        w2 = lo if w2 != w2 else min(max(w2, lo), hi)
-        w3 = lo if w3 != w3 else min(max(w3, lo), hi)
-        w4 = lo if w4 != w4 else min(max(w4, lo), hi)
+        w1, c1 = _clip_motor(w1, lo, hi)
+        w2, c2 = _clip_motor(w2, lo, hi)
+        w3, c3 = _clip_motor(w3, lo, hi)
+        w4, c4 = _clip_motor(w4, lo, hi)
+        clipped = c1 or c2 or c3 or c4
     s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
     kf, km = params.k_f_n_s2, params.k_m_nm_s2
     return MotorInputs(
@@ -115,7 +132,10 @@ class QuadrotorModel:
     MAX_RATE_RAD_S = 1e3
     MAX_TILT_RAD = math.radians(89.0)
 
-    def __init__(self, params: PlantParams, dt_s: float, initial: VehicleState) -> None:
+    def __init__(
+        self, params: PlantParams, dt_s: float, initial: VehicleState, ground_down_m: float | None = None
+    ) -> None:
+        """``ground_down_m``: a ground plane at that down coordinate (None: the paper's model, no ground)."""
         if not (0.0 < dt_s <= 0.1):
             raise ValueError(f"dt_s = {dt_s!r}: expected a step in (0, 0.1] s")
         self.params = params
@@ -139,6 +159,8 @@ class QuadrotorModel:
             p.rotor_inertia_kg_m2,
         )
         self.last_inputs: MotorInputs | None = None
+        self.ground_down_m = ground_down_m
+        self.on_ground = ground_down_m is not None and self._x[2] >= ground_down_m
 
     @property
     def state(self) -> VehicleState:
@@ -167,9 +189,26 @@ class QuadrotorModel:
         inputs = read_motors(self.params, command)
         u1, tx, ty, tz, h = self.forces_and_torques(inputs)
         self._x = self.equations_of_motion(self._x, u1, tx, ty, tz, h, wind_ned_m_s)
+        if self.ground_down_m is not None:
+            self._x = self.ground_contact(self._x)
         self.time_us += self.dt_us
         self.last_inputs = inputs
         return inputs
+
+    def ground_contact(self, x: State12) -> State12:
+        """Not part of the paper: a ground plane the vehicle rests on and never passes.
+
+        Below the plane the vehicle is put back on it at rest, level, keeping
+        its heading (a rigid, fully damped contact, as PX4's SIH does).  Thrust
+        that exceeds the weight lifts it off on the next step.
+        """
+        g = self.ground_down_m
+        assert g is not None
+        if x[2] < g:
+            self.on_ground = False
+            return x
+        self.on_ground = True
+        return (x[0], x[1], g, 0.0, 0.0, x[5], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
     def equations_of_motion(
         self,

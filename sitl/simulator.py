@@ -28,8 +28,9 @@ class Simulator:
         initial: VehicleState,
         wind: WindParams,
         noise: NoiseParams,
+        ground_down_m: float | None = None,
     ) -> None:
-        self.model = QuadrotorModel(plant, dt_s, initial)
+        self.model = QuadrotorModel(plant, dt_s, initial, ground_down_m)
         self.wind = wind
         self.sensors = Sensors(noise)
         self.steps = 0
