@@ -89,3 +89,27 @@ class RunOutcome(enum.Enum):
     PEER_LOST = "peer_lost"
     INTERRUPTED = "interrupted"
     FAILED = "failed"
+
+    @property
+    def exit_code(self) -> int:
+        """The process exit code that reports this outcome."""
+        return _EXIT_CODES[self]
+
+    @property
+    def wire_code(self) -> int:
+        """Small integer carried in the end-of-run HEARTBEAT's custom_mode."""
+        return list(RunOutcome).index(self)
+
+    @classmethod
+    def from_wire_code(cls, code: int) -> RunOutcome:
+        members = list(cls)
+        return members[code] if 0 <= code < len(members) else cls.FAILED
+
+
+_EXIT_CODES = {
+    RunOutcome.COMPLETED: 0,
+    RunOutcome.DIVERGED: 1,
+    RunOutcome.FAILED: 2,
+    RunOutcome.PEER_LOST: 3,
+    RunOutcome.INTERRUPTED: 4,
+}

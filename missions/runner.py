@@ -19,80 +19,12 @@ from typing import Any, Protocol
 import numpy as np
 
 from autopilot.flight import FlightCore
+from dscquad.log_schema import COLUMNS, control_row, truth_row
 from dscquad.types import MotorCommand, RunOutcome, VehicleState
 from missions.metrics import compute_metrics
 from missions.scenario import Scenario
 from sitl.model import ModelDiverged
 from sitl.simulator import Simulator
-
-#: Columns of the truth log (SITL side), after t.
-TRUTH_COLUMNS = (
-    "x",
-    "y",
-    "z",
-    "phi",
-    "theta",
-    "psi",
-    "vx",
-    "vy",
-    "vz",
-    "p",
-    "q",
-    "r",
-    "clipped",
-)
-#: Columns of the controller log (autopilot side), after t.
-CONTROL_COLUMNS = (
-    "x_d",
-    "y_d",
-    "z_d",
-    "psi_d",
-    "u1",
-    "u2",
-    "u3",
-    "u4",
-    "theta_bar",
-    "phi_bar",
-    "theta_d",
-    "phi_d",
-    "omega1",
-    "omega2",
-    "omega3",
-    "omega4",
-)
-COLUMNS = ("t", *TRUTH_COLUMNS, *CONTROL_COLUMNS)
-UNITS = {
-    "t": "s",
-    "x": "m",
-    "y": "m",
-    "z": "m",
-    "phi": "rad",
-    "theta": "rad",
-    "psi": "rad",
-    "vx": "m/s",
-    "vy": "m/s",
-    "vz": "m/s",
-    "p": "rad/s",
-    "q": "rad/s",
-    "r": "rad/s",
-    "clipped": "1",
-    "x_d": "m",
-    "y_d": "m",
-    "z_d": "m",
-    "psi_d": "rad",
-    "u1": "N",
-    "u2": "N",
-    "u3": "N",
-    "u4": "N m",
-    "theta_bar": "rad",
-    "phi_bar": "rad",
-    "theta_d": "rad",
-    "phi_d": "rad",
-    "omega1": "rad/s",
-    "omega2": "rad/s",
-    "omega3": "rad/s",
-    "omega4": "rad/s",
-}
 
 
 class Wire(Protocol):
@@ -117,34 +49,10 @@ class RunRecord:
         return self.table[:, COLUMNS.index(name)]
 
 
-def truth_row(time_us: int, truth: VehicleState, clipped: bool) -> tuple[float, ...]:
-    return (time_us * 1e-6, *truth[1:], 1.0 if clipped else 0.0)
-
-
-def control_row(ref: Any, out: Any) -> tuple[float, ...]:
-    c = out.command
-    return (
-        ref.north_m,
-        ref.east_m,
-        ref.down_m,
-        ref.yaw_rad,
-        out.u1_n,
-        out.u2_n,
-        out.u3_n,
-        out.u4_nm,
-        out.theta_bar_rad,
-        out.phi_bar_rad,
-        out.theta_d_rad,
-        out.phi_d_rad,
-        c.omega_1_rad_s,
-        c.omega_2_rad_s,
-        c.omega_3_rad_s,
-        c.omega_4_rad_s,
+def make_simulator(scenario: Scenario, ground_down_m: float | None = None) -> Simulator:
+    return Simulator(
+        scenario.plant, scenario.run.dt_s, scenario.initial.to_state(), scenario.wind, scenario.noise, ground_down_m
     )
-
-
-def make_simulator(scenario: Scenario) -> Simulator:
-    return Simulator(scenario.plant, scenario.run.dt_s, scenario.initial.to_state(), scenario.wind, scenario.noise)
 
 
 def make_flight(scenario: Scenario) -> FlightCore:

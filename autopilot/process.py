@@ -1,0 +1,272 @@
+"""The autopilot process: ``dscquad autopilot SCENARIO`` / ``python -m autopilot SCENARIO``.
+
+Like flight hardware, it listens on the simulator port (127.0.0.1:4560 +
+instance, as PX4 SITL does), runs the cascade on every state that arrives and
+answers with the motor command, echoing the state's time.  A repeated state
+(the simulator re-sent it) gets the same command again without re-running the
+controller; an older one is counted as stale and dropped.
+
+The control law sees only the simulation time carried by the states; the wall
+clock is used only as a watchdog for a silent simulator: in lockstep the run
+ends with PEER_LOST after ``peer_timeout_s``; in real time the autopilot first
+enters failsafe after ``failsafe_timeout_s`` (it stops commanding and says
+so), then gives up after ``peer_timeout_s``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+from autopilot.controller import ControlOutput
+from dscquad.log_schema import control_row
+from dscquad.runtime import StopSignal, save_log
+from dscquad.types import Reference, RunOutcome, VehicleState
+from mavlink_bridge import codec
+from mavlink_bridge.link import (
+    AUTOPILOT_COMPID,
+    AUTOPILOT_SYSID,
+    DEFAULT_HOST,
+    SIM_PORT,
+    Address,
+    LinkError,
+    UdpLink,
+)
+from mavlink_bridge.link import mavlink as _mav
+
+ODOMETRY = _mav.MAVLINK_MSG_ID_ODOMETRY
+HEARTBEAT = _mav.MAVLINK_MSG_ID_HEARTBEAT
+POWEROFF = _mav.MAV_STATE_POWEROFF
+
+
+class Flight(Protocol):
+    """What the loop flies: FlightCore (a scenario's reference) or a GCS-driven vehicle."""
+
+    def control(self, measured: VehicleState) -> tuple[Reference, ControlOutput]: ...
+
+
+class Service(Protocol):
+    """Something else the loop serves between states (e.g. ground stations)."""
+
+    def sockets(self) -> list: ...
+
+    def on_readable(self, sock: object, now_s: float) -> None: ...
+
+    def tick(self, now_s: float, measured: VehicleState | None) -> None: ...
+
+
+@dataclass
+class AutopilotConfig:
+    clock: str = "lockstep"
+    connect_timeout_s: float = 30.0
+    peer_timeout_s: float = 10.0
+    failsafe_timeout_s: float = 0.5
+
+
+@dataclass
+class AutopilotResult:
+    outcome: RunOutcome
+    detail: str
+    steps: int
+    stats: dict[str, int]
+
+
+class AutopilotProcess:
+    def __init__(
+        self,
+        flight: Flight,
+        link: UdpLink,
+        codec_cmd: codec.CommandCodec,
+        config: AutopilotConfig,
+        stop: StopSignal | None = None,
+        services: list[Service] | None = None,
+    ) -> None:
+        self.flight = flight
+        self.link = link
+        self.codec = codec_cmd
+        self.config = config
+        self.stop = stop
+        self.services = services or []
+        self.rows: list[tuple[float, ...]] = []
+        self.steps = 0
+        self.failsafes = 0
+        self.peer: Address | None = None
+        self._last_time_us: int | None = None
+        self._last_reply: bytes = b""
+
+    def _stopping(self) -> bool:
+        return self.stop is not None and self.stop.requested
+
+    def run(self) -> AutopilotResult:
+        outcome, detail = self._loop()
+        if self.peer is not None:
+            hb = codec.heartbeat(POWEROFF)
+            hb.custom_mode = outcome.wire_code
+            for _ in range(3):
+                self.link.send(hb, self.peer)
+        s = self.link.stats
+        stats = {
+            "received": s.received,
+            "malformed": s.malformed,
+            "unexpected": s.unexpected,
+            "stale": s.stale,
+            "sent": s.sent,
+            "failsafes": self.failsafes,
+        }
+        return AutopilotResult(outcome, detail, self.steps, stats)
+
+    def _loop(self) -> tuple[RunOutcome, str]:
+        import select
+
+        link, cfg = self.link, self.config
+        port = link.address[1]
+        heard = time.monotonic()
+        in_failsafe = False
+        sim_sock = link.sock
+        extra = [s for svc in self.services for s in svc.sockets()]
+        owner = {id(s): svc for svc in self.services for s in svc.sockets()}
+        watch = [sim_sock, *extra]
+        poll_s = 0.05 if (self.services or cfg.clock == "realtime") else 0.2
+        last_state: VehicleState | None = None
+        while not self._stopping():
+            got = link.recv()
+            if got is None:
+                now = time.monotonic()
+                silent = now - heard
+                limit = cfg.connect_timeout_s if self.peer is None else cfg.peer_timeout_s
+                if silent >= limit:
+                    who = "no simulator" if self.peer is None else f"simulator {self.peer[0]}:{self.peer[1]} silent"
+                    return RunOutcome.PEER_LOST, (
+                        f"{who} for {limit:g} s on port {port}; last step {self.steps}"
+                        + (f" (t = {self._last_time_us * 1e-6:.3f} s)" if self._last_time_us is not None else "")
+                    )
+                if cfg.clock == "realtime" and self.peer is not None and silent >= cfg.failsafe_timeout_s:
+                    if not in_failsafe:
+                        in_failsafe = True
+                        self.failsafes += 1
+                        print(f"dscquad autopilot: failsafe: no telemetry for {silent:.2f} s", file=sys.stderr)
+                if extra:
+                    sim_time = (last_state.time_us * 1e-6) if last_state is not None else 0.0
+                    for svc in self.services:
+                        svc.tick(sim_time, last_state)
+                ready, _, _ = select.select(watch, [], [], poll_s)
+                for s in ready:
+                    if s is not sim_sock:
+                        owner[id(s)].on_readable(s, last_state.time_us * 1e-6 if last_state else 0.0)
+                continue
+            msg, addr = got
+            mid = msg.get_msgId()
+            if mid == ODOMETRY:
+                heard = time.monotonic()
+                in_failsafe = False
+                self.peer = addr
+                try:
+                    state = codec.state_from_message(msg)
+                except codec.CodecError:
+                    link.count_unexpected()
+                    continue
+                last = self._last_time_us
+                if last is not None and state.time_us == last:
+                    link.send_bytes(self._last_reply, (addr,))  # the simulator re-sent: same answer
+                    continue
+                if last is not None and state.time_us < last:
+                    link.stats.stale += 1
+                    continue
+                ref, out = self.flight.control(state)
+                link.tlog_time_us = state.time_us
+                self._last_reply = link.send(self.codec.message(out.command), addr)
+                self._last_time_us = state.time_us
+                self.steps += 1
+                last_state = state
+                self.rows.append(_control_row(state.time_us, ref, out))
+                for svc in self.services:
+                    svc.tick(state.time_us * 1e-6, state)
+            elif mid == HEARTBEAT:
+                if msg.system_status == POWEROFF and addr == self.peer:
+                    sim_outcome = RunOutcome.from_wire_code(msg.custom_mode)
+                    if sim_outcome is RunOutcome.COMPLETED:
+                        return RunOutcome.COMPLETED, ""
+                    return RunOutcome.PEER_LOST, f"simulator stopped: {sim_outcome.value} at step {self.steps}"
+            else:
+                link.count_unexpected()
+        return RunOutcome.INTERRUPTED, f"stopped by {self.stop.describe() if self.stop else 'request'}"
+
+    def save(self, path: Path, result: AutopilotResult) -> None:
+        import numpy as np
+
+        table = np.array(self.rows, dtype=float) if self.rows else np.zeros((0, 17))
+        save_log(
+            path,
+            control=table,
+            outcome=np.array(result.outcome.value),
+            detail=np.array(result.detail),
+            stats=np.array([result.stats[k] for k in sorted(result.stats)]),
+            stats_keys=np.array(sorted(result.stats)),
+        )
+
+
+def _control_row(time_us: int, ref: Reference, out: ControlOutput) -> tuple[float, ...]:
+    return (time_us * 1e-6, *control_row(ref, out))
+
+
+def build_parser(prog: str = "dscquad autopilot") -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=prog, description="The flight-controller process: the paper's SMC/DSC cascade.")
+    ap.add_argument("scenario", help="built-in scenario name or path to a .toml file (reference, gains, nominal model)")
+    ap.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    ap.add_argument("--host", default=DEFAULT_HOST, help="address to bind (default 127.0.0.1)")
+    ap.add_argument(
+        "--port", type=int, default=None, help=f"simulator port to listen on (default {SIM_PORT} + instance)"
+    )
+    ap.add_argument("--instance", type=int, default=0, help="offset added to every port")
+    ap.add_argument("--connect-timeout", type=float, default=30.0, help="seconds to wait for the simulator to appear")
+    ap.add_argument("--timeout", type=float, default=10.0, help="seconds of simulator silence before giving up")
+    ap.add_argument("--failsafe-timeout", type=float, default=0.5, help="realtime: failsafe after this silence (s)")
+    ap.add_argument("--log", type=Path, default=None, help="write the controller log (.npz) here")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    from missions.runner import make_flight
+    from missions.scenario import ScenarioError, load_scenario
+
+    args = build_parser().parse_args(argv)
+    stop = StopSignal()
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as exc:
+        print(f"dscquad autopilot: error: {exc}", file=sys.stderr)
+        return RunOutcome.FAILED.exit_code
+    port = args.port if args.port is not None else SIM_PORT + args.instance
+    try:
+        link = UdpLink((args.host, port), AUTOPILOT_SYSID, AUTOPILOT_COMPID)
+    except LinkError as exc:
+        print(f"dscquad autopilot: error: {exc}", file=sys.stderr)
+        return RunOutcome.FAILED.exit_code
+    config = AutopilotConfig(
+        clock=args.clock,
+        connect_timeout_s=args.connect_timeout,
+        peer_timeout_s=args.timeout,
+        failsafe_timeout_s=args.failsafe_timeout,
+    )
+    proc = AutopilotProcess(
+        make_flight(scenario), link, codec.CommandCodec(scenario.nominal.omega_max_rad_s), config, stop
+    )
+    print(
+        f"dscquad autopilot: {scenario.name}, {args.clock}, listening on {args.host}:{port}",
+        file=sys.stderr,
+        flush=True,
+    )
+    with link:
+        result = proc.run()
+    if args.log:
+        proc.save(args.log, result)
+    tail = "" if result.outcome is RunOutcome.COMPLETED else f": {result.detail}"
+    print(
+        f"dscquad autopilot: {result.outcome.value} after {result.steps} steps{tail}; link {result.stats}",
+        file=sys.stderr,
+    )
+    return result.outcome.exit_code

@@ -1,0 +1,82 @@
+"""Process plumbing shared by the SITL and autopilot programs (no physics, no MAVLink).
+
+* :class:`StopSignal`: SIGINT/SIGTERM set a flag that the loops poll.
+* :func:`sleep_until`: a wall-clock deadline with sub-millisecond accuracy
+  (coarse sleep, then a short spin), for the real-time loop and for pacing.
+* :func:`save_log`: a per-process log written atomically (temp file + rename).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import tempfile
+import time
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import numpy as np
+
+#: Spin (busy-wait) for the last this many seconds before a deadline.
+SPIN_S = 0.0004
+
+
+class StopSignal:
+    """Installs SIGINT/SIGTERM handlers that record the signal instead of raising."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, self._handler)
+
+    def _handler(self, signum: int, frame: FrameType | None) -> None:
+        self.signum = signum
+
+    @property
+    def requested(self) -> bool:
+        return self.signum is not None
+
+    def describe(self) -> str:
+        return signal.Signals(self.signum).name if self.signum is not None else "none"
+
+
+def sleep_until(deadline: float, clock: Any = time.perf_counter) -> None:
+    """Return at ``deadline`` (a ``clock()`` value), sleeping then spinning."""
+    remaining = deadline - clock()
+    if remaining > SPIN_S:
+        time.sleep(remaining - SPIN_S)
+    while clock() < deadline:
+        pass
+
+
+def save_log(path: str | Path, **arrays: Any) -> None:
+    """Write a .npz log atomically: a reader never sees a half-written file."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".npz", dir=p.parent)
+    os.close(fd)
+    try:
+        np.savez(tmp, **arrays)
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+class AtomicFile:
+    """A binary file written under a temporary name and renamed on :meth:`commit`."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, self._tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", dir=self.path.parent)
+        self.fh = os.fdopen(fd, "wb", buffering=1 << 20)
+
+    def commit(self) -> None:
+        self.fh.close()
+        os.replace(self._tmp, self.path)
+
+    def discard(self) -> None:
+        self.fh.close()
+        Path(self._tmp).unlink(missing_ok=True)

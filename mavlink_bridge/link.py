@@ -1,0 +1,159 @@
+"""UDP MAVLink links: one socket, one MAVLink 2 packet per datagram, counted drops.
+
+A :class:`UdpLink` never raises on bad input from the network: a datagram that
+is not exactly one valid MAVLink packet (truncated, wrong CRC, junk, or a
+MAVLink 1 frame where 2 is expected) is counted in :attr:`LinkStats.malformed`
+and dropped.  Message ids the caller does not want are counted by the caller
+(``unexpected``) via :meth:`UdpLink.count_unexpected`.
+"""
+
+from __future__ import annotations
+
+import errno
+import select
+import socket
+from dataclasses import dataclass
+from struct import error as struct_error
+from typing import BinaryIO
+
+from mavlink_bridge import mavlink
+
+#: Ports, as PX4 SITL uses them; ``--instance N`` adds N to each.
+SIM_PORT = 4560
+GCS_PORT = 14550
+API_PORT = 14540
+DEFAULT_HOST = "127.0.0.1"
+
+#: Identities on the control link.  The autopilot is system 1 component 1
+#: (MAV_COMP_ID_AUTOPILOT1); the simulator is the same system's peripheral.
+AUTOPILOT_SYSID, AUTOPILOT_COMPID = 1, mavlink.MAV_COMP_ID_AUTOPILOT1
+SIM_SYSID, SIM_COMPID = 1, mavlink.MAV_COMP_ID_PERIPHERAL
+
+Address = tuple[str, int]
+
+
+class LinkError(OSError):
+    """A socket could not be opened or used (e.g. the port is taken)."""
+
+
+@dataclass
+class LinkStats:
+    received: int = 0
+    malformed: int = 0
+    unexpected: int = 0
+    stale: int = 0
+    sent: int = 0
+    send_errors: int = 0
+
+
+def parse_address(text: str) -> Address:
+    """``HOST:PORT`` (as MAVProxy's ``--out``) to an address tuple."""
+    if text.startswith("udp:"):
+        text = text[4:]
+    host, sep, port = text.rpartition(":")
+    if not sep or not host:
+        raise ValueError(f"{text!r}: expected HOST:PORT")
+    try:
+        p = int(port)
+    except ValueError:
+        raise ValueError(f"{text!r}: port {port!r} is not a number") from None
+    if not 0 < p < 65536:
+        raise ValueError(f"{text!r}: port {p} out of range 1..65535")
+    return host, p
+
+
+class UdpLink:
+    """A bound UDP socket that speaks MAVLink 2."""
+
+    def __init__(
+        self,
+        bind: Address,
+        sysid: int,
+        compid: int,
+        tlog: BinaryIO | None = None,
+    ) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind(bind)
+        except OSError as exc:
+            self.sock.close()
+            raise LinkError(exc.errno, f"cannot bind UDP {bind[0]}:{bind[1]}: {exc.strerror}") from None
+        self.sock.setblocking(False)
+        self.address: Address = self.sock.getsockname()
+        self._mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self._mav.robust_parsing = False
+        self._decoder = mavlink.MAVLink(None)
+        self.stats = LinkStats()
+        self._tlog = tlog
+        self.tlog_time_us = 0
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def __enter__(self) -> UdpLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def pack(self, msg: mavlink.MAVLink_message) -> bytes:
+        return msg.pack(self._mav)
+
+    def send_bytes(self, data: bytes, addresses: list[Address] | tuple[Address, ...]) -> None:
+        for addr in addresses:
+            try:
+                self.sock.sendto(data, addr)
+                self.stats.sent += 1
+            except OSError as exc:
+                # A peer not (yet) listening, or a full buffer: UDP is lossy, the protocol retries.
+                if exc.errno not in (errno.ECONNREFUSED, errno.EAGAIN, errno.ENOBUFS, errno.EHOSTUNREACH):
+                    raise
+                self.stats.send_errors += 1
+        if self._tlog is not None:
+            self._tlog.write(self.tlog_time_us.to_bytes(8, "big") + data)
+
+    def send(self, msg: mavlink.MAVLink_message, *addresses: Address) -> bytes:
+        data = msg.pack(self._mav)
+        self.send_bytes(data, addresses)
+        return data
+
+    def wait_readable(self, timeout_s: float) -> bool:
+        r, _, _ = select.select([self.sock], [], [], max(timeout_s, 0.0))
+        return bool(r)
+
+    def recv(self) -> tuple[mavlink.MAVLink_message, Address] | None:
+        """The next valid message waiting on the socket, or None if none is waiting.
+
+        Invalid datagrams are counted and skipped.
+        """
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(4096)
+            except (BlockingIOError, InterruptedError):
+                return None
+            except ConnectionRefusedError:
+                continue  # ICMP from an earlier send to a peer not yet up
+            msg = self.decode(data)
+            if msg is None:
+                self.stats.malformed += 1
+                continue
+            self.stats.received += 1
+            if self._tlog is not None:
+                self._tlog.write(self.tlog_time_us.to_bytes(8, "big") + data)
+            return msg, addr
+
+    def decode(self, data: bytes) -> mavlink.MAVLink_message | None:
+        """Exactly one MAVLink 2 packet, or None."""
+        if len(data) < 12 or data[0] != mavlink.PROTOCOL_MARKER_V2:
+            return None
+        payload_len = data[1]
+        signed = data[2] & mavlink.MAVLINK_IFLAG_SIGNED
+        if len(data) != 12 + payload_len + (13 if signed else 0):
+            return None
+        try:
+            return self._decoder.decode(bytearray(data))
+        except (mavlink.MAVError, struct_error, IndexError, ValueError, TypeError, KeyError):
+            return None
+
+    def count_unexpected(self) -> None:
+        self.stats.unexpected += 1

@@ -1,0 +1,125 @@
+"""Run a scenario through the two MAVLink processes and collect it as a RunRecord.
+
+Starts ``python -m autopilot`` and ``python -m sitl`` on a free loopback port
+in lockstep, waits for both (bounded), joins their logs on ``t`` and returns
+the same :class:`missions.runner.RunRecord` as an in-process run.  Every
+process it starts is stopped before it returns, whatever happens.
+"""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from dscquad.log_schema import COLUMNS, CONTROL_COLUMNS, TRUTH_COLUMNS
+from dscquad.types import RunOutcome
+from missions.runner import RunRecord
+from missions.scenario import Scenario
+
+
+class TwoProcessError(RuntimeError):
+    """The processes could not be started or did not leave usable logs."""
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port on ``host`` that nothing is bound to right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def _stop(proc: subprocess.Popen[bytes], grace_s: float = 3.0) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(grace_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(grace_s)
+
+
+def join_logs(truth: np.ndarray, control: np.ndarray) -> np.ndarray:
+    """Join truth rows with the control row for the same t (or the latest before it)."""
+    n_c = 1 + len(CONTROL_COLUMNS)
+    if truth.shape[0] == 0:
+        return np.zeros((0, len(COLUMNS)))
+    if control.shape[0] == 0:
+        ctrl = np.full((truth.shape[0], n_c - 1), np.nan)
+    else:
+        idx = np.searchsorted(control[:, 0], truth[:, 0] + 1e-9, side="right") - 1
+        ctrl = np.where((idx >= 0)[:, None], control[np.clip(idx, 0, None), 1:], np.nan)
+    return np.hstack([truth, ctrl])
+
+
+def run_two_process(
+    scenario: Scenario,
+    *,
+    instance: int = 0,
+    timeout_s: float = 10.0,
+    tlog_path: Path | None = None,
+    port: int | None = None,
+    wall_timeout_s: float | None = None,
+    extra_sitl_args: list[str] | None = None,
+) -> RunRecord:
+    """Fly ``scenario`` through SITL + autopilot in lockstep.
+
+    ``port`` defaults to a free loopback port (``instance`` is then unused);
+    ``wall_timeout_s`` bounds the whole run (default: generous for the duration).
+    """
+    if not scenario.source:
+        raise TwoProcessError(f"scenario {scenario.name!r} has no source file to hand to the processes")
+    port = free_udp_port() if port is None else port
+    budget = wall_timeout_s if wall_timeout_s is not None else 60.0 + 2.0 * scenario.run.duration_s
+    with tempfile.TemporaryDirectory(prefix="dscquad-") as tmp:
+        sitl_log, ap_log = Path(tmp) / "sitl.npz", Path(tmp) / "autopilot.npz"
+        common = [scenario.source, "--port", str(port), "--timeout", str(timeout_s)]
+        common += ["--duration", repr(scenario.run.duration_s)]
+        ap_cmd = [sys.executable, "-m", "autopilot", scenario.source, "--port", str(port)]
+        ap_cmd += ["--timeout", str(timeout_s), "--connect-timeout", str(max(timeout_s, 30.0)), "--log", str(ap_log)]
+        sitl_cmd = [sys.executable, "-m", "sitl", *common, "--log", str(sitl_log)]
+        if tlog_path is not None:
+            sitl_cmd += ["--tlog", str(tlog_path)]
+        sitl_cmd += extra_sitl_args or []
+        ap = subprocess.Popen(ap_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        sitl = subprocess.Popen(sitl_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        try:
+            try:
+                _, sitl_err = sitl.communicate(timeout=budget)
+                _, ap_err = ap.communicate(timeout=timeout_s + 5.0)
+            except subprocess.TimeoutExpired:
+                _stop(sitl)
+                _stop(ap)
+                return RunRecord(
+                    scenario,
+                    np.zeros((0, len(COLUMNS))),
+                    RunOutcome.FAILED,
+                    f"two-process run exceeded {budget:g} s and was stopped",
+                )
+        finally:
+            _stop(sitl)
+            _stop(ap)
+        if not sitl_log.exists():
+            msg = sitl_err.decode(errors="replace").strip().splitlines()
+            raise TwoProcessError(f"sitl exited {sitl.returncode} without a log: {msg[-1] if msg else ''}")
+        s = np.load(sitl_log)
+        truth = s["truth"]
+        control = np.load(ap_log)["control"] if ap_log.exists() else np.zeros((0, 1 + len(CONTROL_COLUMNS)))
+        outcome = RunOutcome(str(s["outcome"]))
+        detail = str(s["detail"])
+        stats = {f"sitl_{k}": int(v) for k, v in zip(s["stats_keys"], s["stats"])}
+        if ap_log.exists():
+            a = np.load(ap_log)
+            stats.update({f"autopilot_{k}": int(v) for k, v in zip(a["stats_keys"], a["stats"])})
+            if outcome is RunOutcome.COMPLETED and str(a["outcome"]) != RunOutcome.COMPLETED.value:
+                outcome, detail = RunOutcome(str(a["outcome"])), f"autopilot: {a['detail']}"
+        elif outcome is RunOutcome.COMPLETED:
+            outcome = RunOutcome.FAILED
+            detail = f"autopilot exited {ap.returncode} without a log: {ap_err.decode(errors='replace')[-300:]}"
+        assert truth.shape[1] == 1 + len(TRUTH_COLUMNS)
+        table = join_logs(truth, control)
+        return RunRecord(scenario, table, outcome, detail, extra={"link": stats, "mode": "two-process lockstep"})

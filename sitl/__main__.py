@@ -1,0 +1,5 @@
+import sys
+
+from sitl.process import main
+
+sys.exit(main())

@@ -1,0 +1,346 @@
+"""The simulator process: ``dscquad sitl SCENARIO`` / ``python -m sitl SCENARIO``.
+
+It hosts the scenario's plant, wind, initial state and sensor noise
+(:class:`sitl.simulator.Simulator`) and talks to the autopilot only through an
+injected :class:`mavlink_bridge.link.UdpLink` (codecs in
+:mod:`mavlink_bridge.codec`).
+
+Clock modes
+    ``lockstep`` (default): the simulator owns the clock.  It sends the state
+    of step k, waits for the command that echoes that state's time, then
+    steps.  The state is re-sent every ``resend_s`` while it waits (so either
+    process may start first); after ``peer_timeout_s`` of silence the run ends
+    with PEER_LOST, naming the peer, the port and the last step.  ``--speed N``
+    paces it at N x real time; without it, it runs as fast as the CPUs allow.
+
+    ``realtime``: free-runs at 1/dt by the wall clock, applying whichever
+    command arrived last (one step late, as real hardware is).  With no
+    command for ``esc_timeout_s`` the motors stop, as a real ESC does.
+
+Bad packets are counted and dropped; they never stall lockstep.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from dscquad.runtime import AtomicFile, StopSignal, save_log, sleep_until
+from dscquad.types import MotorCommand, RunOutcome, VehicleState
+from mavlink_bridge import codec
+from mavlink_bridge.link import (
+    DEFAULT_HOST,
+    SIM_COMPID,
+    SIM_PORT,
+    SIM_SYSID,
+    Address,
+    LinkError,
+    UdpLink,
+    parse_address,
+)
+from mavlink_bridge.link import mavlink as _mav
+from sitl.model import ModelDiverged
+from sitl.simulator import Simulator
+
+HIL_ACTUATOR_CONTROLS = _mav.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
+HEARTBEAT = _mav.MAVLINK_MSG_ID_HEARTBEAT
+POWEROFF = _mav.MAV_STATE_POWEROFF
+
+
+class PeerLost(RuntimeError):
+    """The autopilot went silent or said it stopped."""
+
+
+@dataclass
+class SitlConfig:
+    clock: str = "lockstep"
+    speed: float | None = None
+    peer_timeout_s: float = 10.0
+    resend_s: float = 0.05
+    esc_timeout_s: float = 0.1
+    mirror: list[Address] = field(default_factory=list)
+    log_path: Path | None = None
+
+
+@dataclass
+class SitlResult:
+    outcome: RunOutcome
+    detail: str
+    steps: int
+    stats: dict[str, int]
+
+
+class SitlProcess:
+    """The simulator loop; the link is injected, the simulator is the pure core."""
+
+    def __init__(
+        self,
+        sim: Simulator,
+        link: UdpLink,
+        autopilot: Address,
+        codec_cmd: codec.CommandCodec,
+        steps: int | None,
+        config: SitlConfig,
+        stop: StopSignal | None = None,
+    ) -> None:
+        self.sim = sim
+        self.link = link
+        self.autopilot = autopilot
+        self.codec = codec_cmd
+        self.steps = steps
+        self.config = config
+        self.stop = stop
+        self.rows: list[tuple[float, ...]] = []
+        self.esc_timeouts = 0
+        self._last_hb_us = -(10**12)
+
+    # -- helpers -----------------------------------------------------------
+    def _send_state(self, measured: VehicleState) -> bytes:
+        self.link.tlog_time_us = measured.time_us
+        data = self.link.pack(codec.state_message(measured))
+        self.link.send_bytes(data, (self.autopilot,))
+        if self.config.mirror:
+            self._mirror(measured, data)
+        return data
+
+    def _mirror(self, measured: VehicleState, odometry: bytes) -> None:
+        out = self.config.mirror
+        if measured.time_us - self._last_hb_us >= 1_000_000:
+            self._last_hb_us = measured.time_us
+            self.link.send(codec.heartbeat(_mav.MAV_STATE_ACTIVE), *out)
+        self.link.send_bytes(odometry, out)
+        for msg in codec.gcs_view(measured):
+            self.link.send(msg, *out)
+
+    def _record(self, truth: VehicleState, clipped: bool) -> None:
+        self.rows.append((truth.time_us * 1e-6, *truth[1:], 1.0 if clipped else 0.0))
+
+    def _check_heartbeat(self, msg: _mav.MAVLink_message) -> None:
+        if msg.system_status == POWEROFF:
+            raise PeerLost(f"autopilot at {self.autopilot[0]}:{self.autopilot[1]} stopped at step {self.sim.steps}")
+
+    def _say_goodbye(self, outcome: RunOutcome) -> None:
+        hb = codec.heartbeat(POWEROFF)
+        hb.custom_mode = outcome.wire_code
+        for _ in range(3):  # UDP is lossy; the peer ignores repeats
+            self.link.send(hb, self.autopilot, *self.config.mirror)
+
+    # -- loops ---------------------------------------------------------------
+    def run(self) -> SitlResult:
+        outcome, detail = RunOutcome.COMPLETED, ""
+        try:
+            if self.config.clock == "lockstep":
+                self._lockstep()
+            else:
+                self._realtime()
+            if self.stop is not None and self.stop.requested:
+                outcome, detail = RunOutcome.INTERRUPTED, f"stopped by {self.stop.describe()}"
+        except ModelDiverged as exc:
+            outcome, detail = RunOutcome.DIVERGED, str(exc)
+        except PeerLost as exc:
+            outcome, detail = RunOutcome.PEER_LOST, str(exc)
+        self._say_goodbye(outcome)
+        s = self.link.stats
+        stats = {
+            "received": s.received,
+            "malformed": s.malformed,
+            "unexpected": s.unexpected,
+            "stale": s.stale,
+            "sent": s.sent,
+            "esc_timeouts": self.esc_timeouts,
+            "clipped_steps": self.sim.clipped_steps,
+        }
+        return SitlResult(outcome, detail, self.sim.steps, stats)
+
+    def _stopping(self) -> bool:
+        return self.stop is not None and self.stop.requested
+
+    def _lockstep(self) -> None:
+        sim, cfg = self.sim, self.config
+        start = time.perf_counter()
+        k = 0
+        while (self.steps is None or k < self.steps) and not self._stopping():
+            truth = sim.truth
+            measured = sim.sensors.measure(truth)
+            if cfg.speed:
+                sleep_until(start + truth.time_us * 1e-6 / cfg.speed)
+            data = self._send_state(measured)
+            command = self._await_command(measured.time_us, data)
+            if command is None:
+                return
+            inputs = sim.advance(command)
+            self._record(truth, inputs.clipped)
+            k += 1
+        sim.model.check_sane()
+
+    def _await_command(self, time_us: int, data: bytes) -> MotorCommand | None:
+        link, cfg = self.link, self.config
+        now = time.monotonic()
+        deadline = now + cfg.peer_timeout_s
+        resend_at = now + cfg.resend_s
+        while True:
+            got = link.recv()
+            if got is None:
+                if self._stopping():
+                    return None
+                now = time.monotonic()
+                if now >= deadline:
+                    raise PeerLost(
+                        f"no command from the autopilot at {self.autopilot[0]}:{self.autopilot[1]} "
+                        f"for {cfg.peer_timeout_s:g} s; last step {self.sim.steps} "
+                        f"(t = {time_us * 1e-6:.3f} s)"
+                    )
+                if now >= resend_at:
+                    link.send_bytes(data, (self.autopilot,))
+                    resend_at = now + cfg.resend_s
+                link.wait_readable(min(resend_at, deadline) - now)
+                continue
+            msg, _ = got
+            mid = msg.get_msgId()
+            if mid == HIL_ACTUATOR_CONTROLS:
+                if msg.time_usec == time_us:
+                    return self._decode_command(msg)
+                link.stats.stale += 1
+            elif mid == HEARTBEAT:
+                self._check_heartbeat(msg)
+            else:
+                link.count_unexpected()
+
+    def _decode_command(self, msg: _mav.MAVLink_message) -> MotorCommand:
+        return self.codec.command(msg)
+
+    def _realtime(self) -> None:
+        sim, link, cfg = self.sim, self.link, self.config
+        dt = sim.model.dt_s
+        stopped = MotorCommand(0, 0.0, 0.0, 0.0, 0.0)
+        command = stopped
+        last_command_at = -math.inf
+        start = time.perf_counter()
+        next_tick = start
+        k = 0
+        silent_since = time.monotonic()
+        while (self.steps is None or k < self.steps) and not self._stopping():
+            while (got := link.recv()) is not None:
+                msg, _ = got
+                mid = msg.get_msgId()
+                if mid == HIL_ACTUATOR_CONTROLS:
+                    command = self._decode_command(msg)
+                    last_command_at = time.perf_counter()
+                elif mid == HEARTBEAT:
+                    self._check_heartbeat(msg)
+                else:
+                    link.count_unexpected()
+            now = time.perf_counter()
+            applied = command
+            if now - last_command_at > cfg.esc_timeout_s:
+                applied = stopped  # ESC timeout: motors stop
+                if command is not stopped:
+                    self.esc_timeouts += 1
+                    command = stopped
+                if time.monotonic() - silent_since > cfg.peer_timeout_s:
+                    raise PeerLost(
+                        f"no command from the autopilot at {self.autopilot[0]}:{self.autopilot[1]} "
+                        f"for {cfg.peer_timeout_s:g} s; last step {sim.steps}"
+                    )
+            else:
+                silent_since = time.monotonic()
+            truth = sim.truth
+            inputs = sim.advance(applied)
+            self._record(truth, inputs.clipped)
+            self._send_state(sim.observe())
+            k += 1
+            next_tick += dt
+            if next_tick < time.perf_counter() - 10 * dt:
+                next_tick = time.perf_counter()  # far behind (suspended?): resynchronise
+            sleep_until(next_tick)
+
+    def save(self, path: Path, result: SitlResult) -> None:
+        import numpy as np
+
+        table = np.array(self.rows, dtype=float) if self.rows else np.zeros((0, 14))
+        save_log(
+            path,
+            truth=table,
+            outcome=np.array(result.outcome.value),
+            detail=np.array(result.detail),
+            stats=np.array([result.stats[k] for k in sorted(result.stats)]),
+            stats_keys=np.array(sorted(result.stats)),
+        )
+
+
+def build_parser(prog: str = "dscquad sitl") -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=prog, description="The simulator process (paper eq. 1-2) over UDP MAVLink.")
+    ap.add_argument("scenario", help="built-in scenario name or path to a .toml file")
+    ap.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    ap.add_argument(
+        "--speed", type=float, default=None, help="lockstep pacing, N x real time (default: as fast as possible)"
+    )
+    ap.add_argument("--host", default=DEFAULT_HOST, help="address to bind and of the autopilot (default 127.0.0.1)")
+    ap.add_argument(
+        "--port", type=int, default=None, help=f"autopilot's simulator port (default {SIM_PORT} + instance)"
+    )
+    ap.add_argument("--instance", type=int, default=0, help="offset added to every port")
+    ap.add_argument("--out", action="append", default=[], metavar="HOST:PORT", help="mirror the telemetry there")
+    ap.add_argument("--duration", type=float, default=None, help="override the scenario's duration (s); 0 = forever")
+    ap.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for a silent autopilot")
+    ap.add_argument("--esc-timeout", type=float, default=0.1, help="realtime: motors stop after this many s of silence")
+    ap.add_argument("--ground", action="store_true", help="add a ground plane at down = 0 (not in the paper)")
+    ap.add_argument("--log", type=Path, default=None, help="write the ground-truth log (.npz) here")
+    ap.add_argument("--tlog", type=Path, default=None, help="write a MAVLink telemetry log (.tlog) here")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    from missions.runner import make_simulator
+    from missions.scenario import ScenarioError, load_scenario
+
+    args = build_parser().parse_args(argv)
+    stop = StopSignal()
+    try:
+        scenario = load_scenario(args.scenario)
+        mirror = [parse_address(a) for a in args.out]
+    except (ScenarioError, ValueError) as exc:
+        print(f"dscquad sitl: error: {exc}", file=sys.stderr)
+        return RunOutcome.FAILED.exit_code
+    port = args.port if args.port is not None else SIM_PORT + args.instance
+    steps: int | None = scenario.steps
+    if args.duration is not None:
+        steps = None if args.duration == 0 else round(args.duration / scenario.run.dt_s)
+    sim = make_simulator(scenario, 0.0 if args.ground else None)
+    tlog = AtomicFile(args.tlog) if args.tlog else None
+    try:
+        link = UdpLink((args.host, 0), SIM_SYSID, SIM_COMPID, tlog=tlog.fh if tlog else None)
+    except LinkError as exc:
+        print(f"dscquad sitl: error: {exc}", file=sys.stderr)
+        return RunOutcome.FAILED.exit_code
+    config = SitlConfig(
+        clock=args.clock,
+        speed=args.speed,
+        peer_timeout_s=args.timeout,
+        esc_timeout_s=args.esc_timeout,
+        mirror=mirror,
+    )
+    proc = SitlProcess(
+        sim, link, (args.host, port), codec.CommandCodec(scenario.nominal.omega_max_rad_s), steps, config, stop
+    )
+    print(
+        f"dscquad sitl: {scenario.name}, {args.clock}, dt {scenario.run.dt_s * 1e3:g} ms, "
+        f"autopilot at {args.host}:{port}, from {link.address[0]}:{link.address[1]}",
+        file=sys.stderr,
+        flush=True,
+    )
+    with link:
+        result = proc.run()
+    if tlog is not None:
+        tlog.commit()  # a stopped run's tlog is still a valid record of what was flown
+    if args.log:
+        proc.save(args.log, result)
+    level = "" if result.outcome is RunOutcome.COMPLETED else f": {result.detail}"
+    print(
+        f"dscquad sitl: {result.outcome.value} after {result.steps} steps{level}; link {result.stats}", file=sys.stderr
+    )
+    return result.outcome.exit_code
