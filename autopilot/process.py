@@ -38,7 +38,6 @@ from mavlink_bridge.link import (
 )
 from mavlink_bridge.link import mavlink as _mav
 
-ODOMETRY = _mav.MAVLINK_MSG_ID_ODOMETRY
 HEARTBEAT = _mav.MAVLINK_MSG_ID_HEARTBEAT
 POWEROFF = _mav.MAV_STATE_POWEROFF
 
@@ -65,6 +64,7 @@ class AutopilotConfig:
     connect_timeout_s: float = 30.0
     peer_timeout_s: float = 10.0
     failsafe_timeout_s: float = 0.5
+    spin_s: float = 0.0005
 
 
 @dataclass
@@ -97,6 +97,8 @@ class AutopilotProcess:
         self.peer: Address | None = None
         self._last_time_us: int | None = None
         self._last_reply: bytes = b""
+        self.framer = codec.FastFramer(AUTOPILOT_SYSID, AUTOPILOT_COMPID)
+        self._scale = codec_cmd.full_scale_rad_s
 
     def _stopping(self) -> bool:
         return self.stop is not None and self.stop.requested
@@ -127,65 +129,74 @@ class AutopilotProcess:
         heard = time.monotonic()
         in_failsafe = False
         sim_sock = link.sock
-        extra = [s for svc in self.services for s in svc.sockets()]
         owner = {id(s): svc for svc in self.services for s in svc.sockets()}
-        watch = [sim_sock, *extra]
-        poll_s = 0.05 if (self.services or cfg.clock == "realtime") else 0.2
+        watch = [sim_sock, *(s for svc in self.services for s in svc.sockets())]
+        link.set_wait_timeout(0.05 if cfg.clock == "realtime" else 0.2)
         last_state: VehicleState | None = None
         while not self._stopping():
-            got = link.recv()
+            if self.services:
+                ready, _, _ = select.select(watch, [], [], 0.02)
+                now_s = last_state.time_us * 1e-6 if last_state is not None else 0.0
+                for sock in ready:
+                    if sock is not sim_sock:
+                        owner[id(sock)].on_readable(sock, now_s)
+                got = link.recv_raw() if sim_sock in ready else None
+            elif cfg.clock == "lockstep":
+                got = link.recv_raw_spin(cfg.spin_s)
+            else:
+                got = link.recv_raw(wait=True)
             if got is None:
-                now = time.monotonic()
-                silent = now - heard
+                silent = time.monotonic() - heard
                 limit = cfg.connect_timeout_s if self.peer is None else cfg.peer_timeout_s
                 if silent >= limit:
                     who = "no simulator" if self.peer is None else f"simulator {self.peer[0]}:{self.peer[1]} silent"
-                    return RunOutcome.PEER_LOST, (
-                        f"{who} for {limit:g} s on port {port}; last step {self.steps}"
-                        + (f" (t = {self._last_time_us * 1e-6:.3f} s)" if self._last_time_us is not None else "")
-                    )
+                    when = f" (t = {self._last_time_us * 1e-6:.3f} s)" if self._last_time_us is not None else ""
+                    return RunOutcome.PEER_LOST, f"{who} for {limit:g} s on port {port}; last step {self.steps}{when}"
                 if cfg.clock == "realtime" and self.peer is not None and silent >= cfg.failsafe_timeout_s:
                     if not in_failsafe:
                         in_failsafe = True
                         self.failsafes += 1
                         print(f"dscquad autopilot: failsafe: no telemetry for {silent:.2f} s", file=sys.stderr)
-                if extra:
-                    sim_time = (last_state.time_us * 1e-6) if last_state is not None else 0.0
-                    for svc in self.services:
-                        svc.tick(sim_time, last_state)
-                ready, _, _ = select.select(watch, [], [], poll_s)
-                for s in ready:
-                    if s is not sim_sock:
-                        owner[id(s)].on_readable(s, last_state.time_us * 1e-6 if last_state else 0.0)
+                for svc in self.services:
+                    svc.tick(last_state.time_us * 1e-6 if last_state is not None else 0.0, last_state)
                 continue
-            msg, addr = got
-            mid = msg.get_msgId()
-            if mid == ODOMETRY:
-                heard = time.monotonic()
-                in_failsafe = False
-                self.peer = addr
+            data, addr = got
+            if codec.frame_msgid(data) == codec.ODOMETRY_ID:
                 try:
-                    state = codec.state_from_message(msg)
+                    state = codec.decode_state(data)
                 except codec.CodecError:
                     link.count_unexpected()
                     continue
-                last = self._last_time_us
-                if last is not None and state.time_us == last:
-                    link.send_bytes(self._last_reply, (addr,))  # the simulator re-sent: same answer
+                if state is None:
+                    link.stats.malformed += 1
                     continue
-                if last is not None and state.time_us < last:
-                    link.stats.stale += 1
+                link.record(data)
+                heard = time.monotonic()
+                in_failsafe = False
+                self.peer = addr
+                last = self._last_time_us
+                if last is not None and state.time_us <= last:
+                    if state.time_us == last:
+                        link.send_bytes(self._last_reply, (addr,))  # the simulator re-sent: same answer
+                    else:
+                        link.stats.stale += 1
                     continue
                 ref, out = self.flight.control(state)
                 link.tlog_time_us = state.time_us
-                self._last_reply = link.send(self.codec.message(out.command), addr)
+                self._last_reply = self.framer.command(out.command, self._scale)
+                link.send_bytes(self._last_reply, (addr,))
                 self._last_time_us = state.time_us
                 self.steps += 1
                 last_state = state
                 self.rows.append(_control_row(state.time_us, ref, out))
                 for svc in self.services:
                     svc.tick(state.time_us * 1e-6, state)
-            elif mid == HEARTBEAT:
+                continue
+            msg = link.decode(data)
+            if msg is None:
+                link.stats.malformed += 1
+            elif msg.get_msgId() == HEARTBEAT:
+                link.record(data)
                 if msg.system_status == POWEROFF and addr == self.peer:
                     sim_outcome = RunOutcome.from_wire_code(msg.custom_mode)
                     if sim_outcome is RunOutcome.COMPLETED:

@@ -193,3 +193,121 @@ def gcs_view(state: VehicleState) -> list[mavlink.MAVLink_message]:
             t_ms, state.north_m, state.east_m, state.down_m, state.v_north_m_s, state.v_east_m_s, state.v_down_m_s
         ),
     ]
+
+
+# -- The 500 Hz fast path ---------------------------------------------------
+# pymavlink spends ~10 us encoding and ~15 us decoding a message, mostly in
+# generic Python.  The two messages of the control loop are framed here with
+# struct and pymavlink's own CRC (fastcrc), byte-identical to pymavlink's
+# output (tests/test_codec.py checks both directions against pymavlink).
+
+_ODO = mavlink.MAVLink_odometry_message
+_HIL = mavlink.MAVLink_hil_actuator_controls_message
+ODOMETRY_ID = _ODO.id
+HIL_ACTUATOR_CONTROLS_ID = _HIL.id
+_ODO_STRUCT = struct.Struct(_ODO.unpacker.format)  # "<Qfff4fffffff21f21fBBBBb"
+_HIL_STRUCT = struct.Struct(_HIL.unpacker.format)  # "<QQ16fB"
+_HDR = struct.Struct("<BBBBBBBHB")  # stx, len, incompat, compat, seq, sys, comp, msgid lo16, msgid hi8
+_CRC = struct.Struct("<H")
+_crc16 = mavlink.x25crc
+
+
+def _crc(body: bytes, extra: int) -> int:
+    c = _crc16(body)
+    c.accumulate(bytes((extra,)))
+    return int(c.crc)
+
+
+class FastFramer:
+    """MAVLink 2 framing (unsigned) for the control link's two messages."""
+
+    def __init__(self, sysid: int, compid: int) -> None:
+        self.sysid, self.compid = sysid, compid
+        self.seq = 0
+
+    def _frame(self, msgid: int, extra: int, payload: bytes) -> bytes:
+        n = len(payload)
+        while n > 1 and payload[n - 1] == 0:  # MAVLink 2 trailing-zero truncation
+            n -= 1
+        head = _HDR.pack(0xFD, n, 0, 0, self.seq, self.sysid, self.compid, msgid & 0xFFFF, msgid >> 16)
+        self.seq = (self.seq + 1) & 0xFF
+        body = head[1:] + payload[:n]
+        return head[:1] + body + _CRC.pack(_crc(body, extra))
+
+    def state(self, state: VehicleState) -> bytes:
+        """ODOMETRY of :func:`state_message`, framed."""
+        w, x, y, z = euler_to_quaternion(state.roll_rad, state.pitch_rad, state.yaw_rad)
+        payload = _ODO_STRUCT.pack(
+            state.time_us,
+            state.north_m,
+            state.east_m,
+            state.down_m,
+            w,
+            x,
+            y,
+            z,
+            state.v_north_m_s,
+            state.v_east_m_s,
+            state.v_down_m_s,
+            state.omega_x_rad_s,
+            state.omega_y_rad_s,
+            state.omega_z_rad_s,
+            *_COV_UNKNOWN,
+            *_COV_UNKNOWN,
+            MAV_FRAME_LOCAL_NED,
+            MAV_FRAME_LOCAL_NED,
+            0,
+            mavlink.MAV_ESTIMATOR_TYPE_NAIVE,
+            100,
+        )
+        return self._frame(ODOMETRY_ID, _ODO.crc_extra, payload)
+
+    def command(self, command: MotorCommand, full_scale_rad_s: float) -> bytes:
+        """HIL_ACTUATOR_CONTROLS of :meth:`CommandCodec.message`, framed."""
+        k = 1.0 / full_scale_rad_s
+        speeds = command.speeds()
+        mode = ARMED if (speeds[0] > 0.0 or speeds[1] > 0.0 or speeds[2] > 0.0 or speeds[3] > 0.0) else 0
+        payload = _HIL_STRUCT.pack(command.time_us, 0, *[w * k for w in speeds], *_ZERO12, mode)
+        return self._frame(HIL_ACTUATOR_CONTROLS_ID, _HIL.crc_extra, payload)
+
+
+def frame_msgid(data: bytes) -> int:
+    """The message id of a MAVLink 2 frame (no validation), or -1."""
+    if len(data) < 12 or data[0] != 0xFD:
+        return -1
+    return data[7] | (data[8] << 8) | (data[9] << 16)
+
+
+def _checked_payload(data: bytes, extra: int, size: int) -> bytes | None:
+    n = data[1]
+    if data[2] != 0 or len(data) != 12 + n or n > size:  # signed or wrong length: not on this link
+        return None
+    if _CRC.unpack_from(data, 10 + n)[0] != _crc(data[1 : 10 + n], extra):
+        return None
+    payload = data[10 : 10 + n]
+    return payload + bytes(size - n) if n < size else payload
+
+
+def decode_state(data: bytes) -> VehicleState | None:
+    """A framed ODOMETRY back to the state, or None if the frame is invalid.
+
+    Raises :class:`CodecError` for a valid frame whose content does not fit the link.
+    """
+    p = _checked_payload(data, _ODO.crc_extra, _ODO_STRUCT.size)
+    if p is None:
+        return None
+    v = _ODO_STRUCT.unpack(p)
+    if v[56] != MAV_FRAME_LOCAL_NED or v[57] != MAV_FRAME_LOCAL_NED:
+        raise CodecError(f"ODOMETRY frame_id={v[56]} child_frame_id={v[57]}: expected MAV_FRAME_LOCAL_NED (1) for both")
+    roll, pitch, yaw = quaternion_to_euler(v[4], v[5], v[6], v[7])
+    return VehicleState(v[0], v[1], v[2], v[3], roll, pitch, yaw, v[8], v[9], v[10], v[11], v[12], v[13])
+
+
+def decode_command(data: bytes, full_scale_rad_s: float) -> MotorCommand | None:
+    """A framed HIL_ACTUATOR_CONTROLS back to the command, or None if invalid."""
+    p = _checked_payload(data, _HIL.crc_extra, _HIL_STRUCT.size)
+    if p is None:
+        return None
+    v = _HIL_STRUCT.unpack(p)
+    s = full_scale_rad_s
+    return MotorCommand(v[0], v[2] * s, v[3] * s, v[4] * s, v[5] * s)

@@ -14,6 +14,8 @@ import select
 import socket
 from dataclasses import dataclass
 from struct import error as struct_error
+from struct import pack as struct_pack
+from time import perf_counter
 from typing import BinaryIO
 
 from mavlink_bridge import mavlink
@@ -78,8 +80,9 @@ class UdpLink:
         except OSError as exc:
             self.sock.close()
             raise LinkError(exc.errno, f"cannot bind UDP {bind[0]}:{bind[1]}: {exc.strerror}") from None
-        self.sock.setblocking(False)
         self.address: Address = self.sock.getsockname()
+        self._wait_s = -1.0
+        self.set_wait_timeout(0.05)
         self._mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self._mav.robust_parsing = False
         self._decoder = mavlink.MAVLink(None)
@@ -117,29 +120,70 @@ class UdpLink:
         self.send_bytes(data, addresses)
         return data
 
+    def set_wait_timeout(self, timeout_s: float) -> None:
+        """How long :meth:`recv_raw` with ``wait=True`` blocks (kernel SO_RCVTIMEO: one syscall a wait)."""
+        if timeout_s != self._wait_s:
+            sec = int(timeout_s)
+            usec = max(int((timeout_s - sec) * 1e6), 1 if sec == 0 else 0)
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct_pack("ll", sec, usec))
+            self._wait_s = timeout_s
+
     def wait_readable(self, timeout_s: float) -> bool:
         r, _, _ = select.select([self.sock], [], [], max(timeout_s, 0.0))
         return bool(r)
 
-    def recv(self) -> tuple[mavlink.MAVLink_message, Address] | None:
-        """The next valid message waiting on the socket, or None if none is waiting.
+    def recv_raw(self, wait: bool = False) -> tuple[bytes, Address] | None:
+        """The next datagram, unvalidated; None when none arrived (within the wait timeout)."""
+        while True:
+            try:
+                if wait:
+                    return self.sock.recvfrom(4096)
+                return self.sock.recvfrom(4096, socket.MSG_DONTWAIT)
+            except (BlockingIOError, InterruptedError, TimeoutError):
+                return None
+            except ConnectionRefusedError:
+                continue  # ICMP from an earlier send to a peer not yet up
+
+    def recv_raw_spin(self, spin_s: float) -> tuple[bytes, Address] | None:
+        """Poll without blocking for up to ``spin_s``, then block up to the wait timeout.
+
+        In lockstep the answer usually comes within ~0.1 ms; spinning that
+        long avoids the scheduler's wake-up latency of a blocking receive.
+        """
+        if spin_s > 0.0:
+            recvfrom, flag, clock = self.sock.recvfrom, socket.MSG_DONTWAIT, perf_counter
+            end = clock() + spin_s
+            while True:
+                try:
+                    return recvfrom(4096, flag)
+                except (BlockingIOError, InterruptedError):
+                    if clock() >= end:
+                        break
+                except ConnectionRefusedError:
+                    pass
+        return self.recv_raw(wait=True)
+
+    def record(self, data: bytes) -> None:
+        """Log a received, validated packet to the tlog (if any)."""
+        self.stats.received += 1
+        if self._tlog is not None:
+            self._tlog.write(self.tlog_time_us.to_bytes(8, "big") + data)
+
+    def recv(self, wait: bool = False) -> tuple[mavlink.MAVLink_message, Address] | None:
+        """The next valid message, decoded by pymavlink; None if none is waiting.
 
         Invalid datagrams are counted and skipped.
         """
         while True:
-            try:
-                data, addr = self.sock.recvfrom(4096)
-            except (BlockingIOError, InterruptedError):
+            got = self.recv_raw(wait)
+            if got is None:
                 return None
-            except ConnectionRefusedError:
-                continue  # ICMP from an earlier send to a peer not yet up
+            data, addr = got
             msg = self.decode(data)
             if msg is None:
                 self.stats.malformed += 1
                 continue
-            self.stats.received += 1
-            if self._tlog is not None:
-                self._tlog.write(self.tlog_time_us.to_bytes(8, "big") + data)
+            self.record(data)
             return msg, addr
 
     def decode(self, data: bytes) -> mavlink.MAVLink_message | None:

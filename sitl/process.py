@@ -46,7 +46,6 @@ from mavlink_bridge.link import mavlink as _mav
 from sitl.model import ModelDiverged
 from sitl.simulator import Simulator
 
-HIL_ACTUATOR_CONTROLS = _mav.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
 HEARTBEAT = _mav.MAVLINK_MSG_ID_HEARTBEAT
 POWEROFF = _mav.MAV_STATE_POWEROFF
 
@@ -62,6 +61,7 @@ class SitlConfig:
     peer_timeout_s: float = 10.0
     resend_s: float = 0.05
     esc_timeout_s: float = 0.1
+    spin_s: float = 0.0005
     mirror: list[Address] = field(default_factory=list)
     log_path: Path | None = None
 
@@ -97,11 +97,13 @@ class SitlProcess:
         self.rows: list[tuple[float, ...]] = []
         self.esc_timeouts = 0
         self._last_hb_us = -(10**12)
+        self.framer = codec.FastFramer(SIM_SYSID, SIM_COMPID)
+        self._scale = codec_cmd.full_scale_rad_s
 
     # -- helpers -----------------------------------------------------------
     def _send_state(self, measured: VehicleState) -> bytes:
         self.link.tlog_time_us = measured.time_us
-        data = self.link.pack(codec.state_message(measured))
+        data = self.framer.state(measured)
         self.link.send_bytes(data, (self.autopilot,))
         if self.config.mirror:
             self._mirror(measured, data)
@@ -132,6 +134,7 @@ class SitlProcess:
     # -- loops ---------------------------------------------------------------
     def run(self) -> SitlResult:
         outcome, detail = RunOutcome.COMPLETED, ""
+        t0 = time.perf_counter()
         try:
             if self.config.clock == "lockstep":
                 self._lockstep()
@@ -143,6 +146,7 @@ class SitlProcess:
             outcome, detail = RunOutcome.DIVERGED, str(exc)
         except PeerLost as exc:
             outcome, detail = RunOutcome.PEER_LOST, str(exc)
+        loop_us = round((time.perf_counter() - t0) * 1e6)
         self._say_goodbye(outcome)
         s = self.link.stats
         stats = {
@@ -153,6 +157,7 @@ class SitlProcess:
             "sent": s.sent,
             "esc_timeouts": self.esc_timeouts,
             "clipped_steps": self.sim.clipped_steps,
+            "loop_wall_us": loop_us,
         }
         return SitlResult(outcome, detail, self.sim.steps, stats)
 
@@ -163,55 +168,70 @@ class SitlProcess:
         sim, cfg = self.sim, self.config
         start = time.perf_counter()
         k = 0
-        while (self.steps is None or k < self.steps) and not self._stopping():
-            truth = sim.truth
-            measured = sim.sensors.measure(truth)
-            if cfg.speed:
-                sleep_until(start + truth.time_us * 1e-6 / cfg.speed)
-            data = self._send_state(measured)
-            command = self._await_command(measured.time_us, data)
-            if command is None:
-                return
-            inputs = sim.advance(command)
-            self._record(truth, inputs.clipped)
-            k += 1
+        pending: tuple[VehicleState, bool] | None = None
+        try:
+            while (self.steps is None or k < self.steps) and not self._stopping():
+                truth = sim.truth
+                measured = sim.sensors.measure(truth)
+                if cfg.speed:
+                    sleep_until(start + truth.time_us * 1e-6 / cfg.speed)
+                data = self._send_state(measured)
+                if pending is not None:  # bookkeeping while the autopilot computes
+                    self._record(*pending)
+                    pending = None
+                command = self._await_command(measured.time_us, data)
+                if command is None:
+                    return
+                inputs = sim.advance(command)
+                pending = (truth, inputs.clipped)
+                k += 1
+        finally:
+            if pending is not None:
+                self._record(*pending)
         sim.model.check_sane()
 
     def _await_command(self, time_us: int, data: bytes) -> MotorCommand | None:
         link, cfg = self.link, self.config
-        now = time.monotonic()
-        deadline = now + cfg.peer_timeout_s
-        resend_at = now + cfg.resend_s
+        link.set_wait_timeout(cfg.resend_s)
+        deadline = time.monotonic() + cfg.peer_timeout_s
         while True:
-            got = link.recv()
+            got = link.recv_raw_spin(cfg.spin_s)
             if got is None:
                 if self._stopping():
                     return None
-                now = time.monotonic()
-                if now >= deadline:
+                if time.monotonic() >= deadline:
                     raise PeerLost(
                         f"no command from the autopilot at {self.autopilot[0]}:{self.autopilot[1]} "
                         f"for {cfg.peer_timeout_s:g} s; last step {self.sim.steps} "
                         f"(t = {time_us * 1e-6:.3f} s)"
                     )
-                if now >= resend_at:
-                    link.send_bytes(data, (self.autopilot,))
-                    resend_at = now + cfg.resend_s
-                link.wait_readable(min(resend_at, deadline) - now)
+                link.send_bytes(data, (self.autopilot,))  # re-send: the autopilot may have started late
                 continue
-            msg, _ = got
-            mid = msg.get_msgId()
-            if mid == HIL_ACTUATOR_CONTROLS:
-                if msg.time_usec == time_us:
-                    return self._decode_command(msg)
+            command = self._dispatch(got[0])
+            if command is not None:
+                if command.time_us == time_us:
+                    return command
                 link.stats.stale += 1
-            elif mid == HEARTBEAT:
-                self._check_heartbeat(msg)
-            else:
-                link.count_unexpected()
 
-    def _decode_command(self, msg: _mav.MAVLink_message) -> MotorCommand:
-        return self.codec.command(msg)
+    def _dispatch(self, data: bytes) -> MotorCommand | None:
+        """A received datagram: the command it carries, or None (heartbeats handled, junk counted)."""
+        link = self.link
+        if codec.frame_msgid(data) == codec.HIL_ACTUATOR_CONTROLS_ID:
+            command = codec.decode_command(data, self._scale)
+            if command is None:
+                link.stats.malformed += 1
+            else:
+                link.record(data)
+            return command
+        msg = link.decode(data)
+        if msg is None:
+            link.stats.malformed += 1
+        elif msg.get_msgId() == HEARTBEAT:
+            link.record(data)
+            self._check_heartbeat(msg)
+        else:
+            link.count_unexpected()
+        return None
 
     def _realtime(self) -> None:
         sim, link, cfg = self.sim, self.link, self.config
@@ -224,16 +244,11 @@ class SitlProcess:
         k = 0
         silent_since = time.monotonic()
         while (self.steps is None or k < self.steps) and not self._stopping():
-            while (got := link.recv()) is not None:
-                msg, _ = got
-                mid = msg.get_msgId()
-                if mid == HIL_ACTUATOR_CONTROLS:
-                    command = self._decode_command(msg)
+            while (got := link.recv_raw()) is not None:
+                received = self._dispatch(got[0])
+                if received is not None:
+                    command = received
                     last_command_at = time.perf_counter()
-                elif mid == HEARTBEAT:
-                    self._check_heartbeat(msg)
-                else:
-                    link.count_unexpected()
             now = time.perf_counter()
             applied = command
             if now - last_command_at > cfg.esc_timeout_s:
