@@ -116,6 +116,7 @@ class AutopilotProcess:
             "malformed": s.malformed,
             "unexpected": s.unexpected,
             "stale": s.stale,
+            "foreign": s.foreign,
             "sent": s.sent,
             "failsafes": self.failsafes,
         }
@@ -161,6 +162,9 @@ class AutopilotProcess:
                     svc.tick(last_state.time_us * 1e-6 if last_state is not None else 0.0, last_state)
                 continue
             data, addr = got
+            if self.peer is not None and addr != self.peer:
+                link.stats.foreign += 1  # only the simulator we locked onto may feed the controller
+                continue
             if codec.frame_msgid(data) == codec.ODOMETRY_ID:
                 try:
                     state = codec.decode_state(data)

@@ -44,6 +44,7 @@ class LinkStats:
     malformed: int = 0
     unexpected: int = 0
     stale: int = 0
+    foreign: int = 0
     sent: int = 0
     send_errors: int = 0
 

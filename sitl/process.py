@@ -154,6 +154,7 @@ class SitlProcess:
             "malformed": s.malformed,
             "unexpected": s.unexpected,
             "stale": s.stale,
+            "foreign": s.foreign,
             "sent": s.sent,
             "esc_timeouts": self.esc_timeouts,
             "clipped_steps": self.sim.clipped_steps,
@@ -207,15 +208,21 @@ class SitlProcess:
                     )
                 link.send_bytes(data, (self.autopilot,))  # re-send: the autopilot may have started late
                 continue
-            command = self._dispatch(got[0])
+            command = self._dispatch(*got)
             if command is not None:
                 if command.time_us == time_us:
                     return command
                 link.stats.stale += 1
 
-    def _dispatch(self, data: bytes) -> MotorCommand | None:
-        """A received datagram: the command it carries, or None (heartbeats handled, junk counted)."""
+    def _dispatch(self, data: bytes, addr: Address) -> MotorCommand | None:
+        """A received datagram: the command it carries, or None (heartbeats handled, junk counted).
+
+        Only the autopilot's address may command the motors or stop the run.
+        """
         link = self.link
+        if addr != self.autopilot:
+            link.stats.foreign += 1
+            return None
         if codec.frame_msgid(data) == codec.HIL_ACTUATOR_CONTROLS_ID:
             command = codec.decode_command(data, self._scale)
             if command is None:
@@ -245,7 +252,7 @@ class SitlProcess:
         silent_since = time.monotonic()
         while (self.steps is None or k < self.steps) and not self._stopping():
             while (got := link.recv_raw()) is not None:
-                received = self._dispatch(got[0])
+                received = self._dispatch(*got)
                 if received is not None:
                     command = received
                     last_command_at = time.perf_counter()
@@ -299,6 +306,7 @@ def build_parser(prog: str = "dscquad sitl") -> argparse.ArgumentParser:
         "--port", type=int, default=None, help=f"autopilot's simulator port (default {SIM_PORT} + instance)"
     )
     ap.add_argument("--instance", type=int, default=0, help="offset added to every port")
+    ap.add_argument("--bind-port", type=int, default=0, help="local port of the simulator (default: any free one)")
     ap.add_argument("--out", action="append", default=[], metavar="HOST:PORT", help="mirror the telemetry there")
     ap.add_argument("--duration", type=float, default=None, help="override the scenario's duration (s); 0 = forever")
     ap.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for a silent autopilot")
@@ -328,7 +336,7 @@ def main(argv: list[str] | None = None) -> int:
     sim = make_simulator(scenario, 0.0 if args.ground else None)
     tlog = AtomicFile(args.tlog) if args.tlog else None
     try:
-        link = UdpLink((args.host, 0), SIM_SYSID, SIM_COMPID, tlog=tlog.fh if tlog else None)
+        link = UdpLink((args.host, args.bind_port), SIM_SYSID, SIM_COMPID, tlog=tlog.fh if tlog else None)
     except LinkError as exc:
         print(f"dscquad sitl: error: {exc}", file=sys.stderr)
         return RunOutcome.FAILED.exit_code
