@@ -13,6 +13,7 @@ import errno
 import select
 import socket
 from dataclasses import dataclass
+from os import sched_yield
 from struct import error as struct_error
 from struct import pack as struct_pack
 from time import perf_counter
@@ -160,6 +161,7 @@ class UdpLink:
                 except (BlockingIOError, InterruptedError):
                     if clock() >= end:
                         break
+                    sched_yield()  # a busy machine: let the peer have this core
                 except ConnectionRefusedError:
                     pass
         return self.recv_raw(wait=True)
