@@ -35,6 +35,8 @@ from typing import NamedTuple
 from autopilot.params import AxisGains, ControllerGains, NominalModel
 from dscquad.types import MotorCommand, Reference, VehicleState
 
+_TWO_PI = 2.0 * math.pi
+
 
 class ControlOutput(NamedTuple):
     """The command and the cascade's internal signals of one step."""
@@ -153,7 +155,8 @@ class CascadeController:
         ez, ez_dot = d - ref.down_m, vd - ref.v_down_m_s
         ex, ex_dot = n - ref.north_m, vn - ref.v_north_m_s
         ey, ey_dot = e - ref.east_m, ve - ref.v_east_m_s
-        epsi, epsi_dot = psi - ref.yaw_rad, psi_dot - ref.yaw_rate_rad_s
+        epsi = (psi - ref.yaw_rad + math.pi) % _TWO_PI - math.pi  # the short way round the +-180 deg seam
+        epsi_dot = psi_dot - ref.yaw_rate_rad_s
 
         # Altitude, eq. 5 with the sign of D3: U1 = m/(c phi c theta)[g - c_t V_Z/m - Zdd_d + lam e_Z' + eta sgn S_Z].
         gz = g.z

@@ -36,8 +36,8 @@ class PaperTrajectory:
         check(self)
 
     def sample(self, time_s: float) -> Reference:
-        t = time_s
-        e = math.exp(-t * t * t) if t > 0.0 else 1.0
+        t = time_s if time_s > 0.0 else 0.0  # at rest at the start before t = 0
+        e = math.exp(-t * t * t)
         f = 1.0 - e  # the smooth start (1 - e^{-t^3}) of eq. 15
         f1 = 3.0 * t * t * e
         f2 = (6.0 * t - 9.0 * t**4) * e
