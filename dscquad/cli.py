@@ -41,24 +41,29 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--instance", type=int, default=0, help="port offset for the two processes")
     run.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for a silent peer")
     run.set_defaults(func=_cmd_run)
-    for name, module in (("sitl", "sitl.process"), ("autopilot", "autopilot.process"), ("replay", "missions.replay")):
-        p = sub.add_parser(name, help=f"see python -m {module.split('.')[0]} --help", add_help=False)
-        p.add_argument("rest", nargs=argparse.REMAINDER)
-        p.set_defaults(func=None, module=module)
+    for name, (_, text) in PROGRAMS.items():
+        sub.add_parser(name, help=text, add_help=False)
     return ap
+
+
+#: Sub-commands that are whole programs of their own: ``dscquad NAME ARGS`` is ``NAME.main(ARGS)``.
+PROGRAMS = {
+    "sitl": ("sitl.process", "the simulator process (see dscquad sitl --help)"),
+    "autopilot": ("autopilot.process", "the flight-controller process (see dscquad autopilot --help)"),
+    "replay": ("missions.replay", "replay the paper's Section V through both processes and write the report"),
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     from dscquad.params import ParamError
 
     argv = list(sys.argv[1:] if argv is None else argv)
-    ap = build_parser()
-    args = ap.parse_args(argv)
-    try:
-        if args.func is None:
-            import importlib
+    if argv and argv[0] in PROGRAMS:
+        import importlib
 
-            return int(importlib.import_module(args.module).main(args.rest) or 0)
+        return int(importlib.import_module(PROGRAMS[argv[0]][0]).main(argv[1:]) or 0)
+    args = build_parser().parse_args(argv)
+    try:
         return int(args.func(args))
     except ParamError as exc:  # includes ScenarioError
         print(f"dscquad: error: {exc}", file=sys.stderr)

@@ -50,6 +50,35 @@ def sleep_until(deadline: float, clock: Any = time.perf_counter) -> None:
         pass
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_FILE_MODE = 0o666 & ~_umask()
+
+
+def publish(tmp: str | Path, path: str | Path) -> None:
+    """Give a finished temporary file the usual permissions and rename it into place."""
+    os.chmod(tmp, _FILE_MODE)  # mkstemp creates 0600
+    os.replace(tmp, path)
+
+
+def atomic_write_text(path: str | Path, write: Any) -> None:
+    """Call ``write(fh)`` on a temporary text file beside ``path``, then publish it."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            write(fh)
+        publish(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
 def save_log(path: str | Path, **arrays: Any) -> None:
     """Write a .npz log atomically: a reader never sees a half-written file."""
     p = Path(path)
@@ -58,7 +87,7 @@ def save_log(path: str | Path, **arrays: Any) -> None:
     os.close(fd)
     try:
         np.savez(tmp, **arrays)
-        os.replace(tmp, p)
+        publish(tmp, p)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -75,7 +104,7 @@ class AtomicFile:
 
     def commit(self) -> None:
         self.fh.close()
-        os.replace(self._tmp, self.path)
+        publish(self._tmp, self.path)
 
     def discard(self) -> None:
         self.fh.close()

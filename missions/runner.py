@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -20,6 +18,7 @@ import numpy as np
 
 from autopilot.flight import FlightCore
 from dscquad.log_schema import COLUMNS, control_row, truth_row
+from dscquad.runtime import atomic_write_text
 from dscquad.types import MotorCommand, RunOutcome, VehicleState
 from missions.metrics import compute_metrics
 from missions.scenario import Scenario
@@ -83,19 +82,6 @@ def run_in_process(scenario: Scenario, wire: Wire | None = None) -> RunRecord:
     return RunRecord(scenario, table, outcome, detail)
 
 
-def _atomic_write(path: Path, write: Any) -> None:
-    """Write via a temporary file in the same folder and rename: never half-written."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            write(fh)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def write_outputs(record: RunRecord, out_dir: str | Path) -> dict[str, Any]:
     """Write DIR/timeseries.csv and DIR/metrics.json; return the metrics."""
     out = Path(out_dir)
@@ -109,8 +95,8 @@ def write_outputs(record: RunRecord, out_dir: str | Path) -> dict[str, Any]:
         json.dump(metrics, fh, indent=2, allow_nan=False, default=_json_default)
         fh.write("\n")
 
-    _atomic_write(out / "timeseries.csv", csv)
-    _atomic_write(out / "metrics.json", js)
+    atomic_write_text(out / "timeseries.csv", csv)
+    atomic_write_text(out / "metrics.json", js)
     return metrics
 
 
