@@ -97,6 +97,7 @@ class AutopilotProcess:
         self.peer: Address | None = None
         self._last_time_us: int | None = None
         self._last_reply: bytes = b""
+        self._last_state: VehicleState | None = None
         self.framer = codec.FastFramer(AUTOPILOT_SYSID, AUTOPILOT_COMPID)
         self._scale = codec_cmd.full_scale_rad_s
 
@@ -133,82 +134,94 @@ class AutopilotProcess:
         owner = {id(s): svc for svc in self.services for s in svc.sockets()}
         watch = [sim_sock, *(s for svc in self.services for s in svc.sockets())]
         link.set_wait_timeout(0.05 if cfg.clock == "realtime" else 0.2)
-        last_state: VehicleState | None = None
         while not self._stopping():
             if self.services:
                 ready, _, _ = select.select(watch, [], [], 0.02)
-                now_s = last_state.time_us * 1e-6 if last_state is not None else 0.0
                 for sock in ready:
                     if sock is not sim_sock:
-                        owner[id(sock)].on_readable(sock, now_s)
+                        owner[id(sock)].on_readable(sock, self._now_s())
                 got = link.recv_raw() if sim_sock in ready else None
             elif cfg.clock == "lockstep":
                 got = link.recv_raw_spin(cfg.spin_s)
             else:
                 got = link.recv_raw(wait=True)
+            if got is not None:
+                handled = self._handle(*got)
+                if handled is True:
+                    heard = time.monotonic()
+                    in_failsafe = False
+                    continue
+                if handled:
+                    return handled
+            # No state from the simulator: the watchdog runs, whatever else arrived.
+            silent = time.monotonic() - heard
+            limit = cfg.connect_timeout_s if self.peer is None else cfg.peer_timeout_s
+            if silent >= limit:
+                who = "no simulator" if self.peer is None else f"simulator {self.peer[0]}:{self.peer[1]} silent"
+                when = f" (t = {self._last_time_us * 1e-6:.3f} s)" if self._last_time_us is not None else ""
+                return RunOutcome.PEER_LOST, f"{who} for {limit:g} s on port {port}; last step {self.steps}{when}"
+            if cfg.clock == "realtime" and self.peer is not None and silent >= cfg.failsafe_timeout_s:
+                if not in_failsafe:
+                    in_failsafe = True
+                    self.failsafes += 1
+                    print(f"dscquad autopilot: failsafe: no telemetry for {silent:.2f} s", file=sys.stderr)
             if got is None:
-                silent = time.monotonic() - heard
-                limit = cfg.connect_timeout_s if self.peer is None else cfg.peer_timeout_s
-                if silent >= limit:
-                    who = "no simulator" if self.peer is None else f"simulator {self.peer[0]}:{self.peer[1]} silent"
-                    when = f" (t = {self._last_time_us * 1e-6:.3f} s)" if self._last_time_us is not None else ""
-                    return RunOutcome.PEER_LOST, f"{who} for {limit:g} s on port {port}; last step {self.steps}{when}"
-                if cfg.clock == "realtime" and self.peer is not None and silent >= cfg.failsafe_timeout_s:
-                    if not in_failsafe:
-                        in_failsafe = True
-                        self.failsafes += 1
-                        print(f"dscquad autopilot: failsafe: no telemetry for {silent:.2f} s", file=sys.stderr)
                 for svc in self.services:
-                    svc.tick(last_state.time_us * 1e-6 if last_state is not None else 0.0, last_state)
-                continue
-            data, addr = got
-            if self.peer is not None and addr != self.peer:
-                link.stats.foreign += 1  # only the simulator we locked onto may feed the controller
-                continue
-            if codec.frame_msgid(data) == codec.ODOMETRY_ID:
-                try:
-                    state = codec.decode_state(data)
-                except codec.CodecError:
-                    link.count_unexpected()
-                    continue
-                if state is None:
-                    link.stats.malformed += 1
-                    continue
-                link.record(data)
-                heard = time.monotonic()
-                in_failsafe = False
-                self.peer = addr
-                last = self._last_time_us
-                if last is not None and state.time_us <= last:
-                    if state.time_us == last:
-                        link.send_bytes(self._last_reply, (addr,))  # the simulator re-sent: same answer
-                    else:
-                        link.stats.stale += 1
-                    continue
-                ref, out = self.flight.control(state)
-                link.tlog_time_us = state.time_us
-                self._last_reply = self.framer.command(out.command, self._scale)
-                link.send_bytes(self._last_reply, (addr,))
-                self._last_time_us = state.time_us
-                self.steps += 1
-                last_state = state
-                self.rows.append(_control_row(state.time_us, ref, out))
-                for svc in self.services:
-                    svc.tick(state.time_us * 1e-6, state)
-                continue
-            msg = link.decode(data)
-            if msg is None:
-                link.stats.malformed += 1
-            elif msg.get_msgId() == HEARTBEAT:
-                link.record(data)
-                if msg.system_status == POWEROFF and addr == self.peer:
-                    sim_outcome = RunOutcome.from_wire_code(msg.custom_mode)
-                    if sim_outcome is RunOutcome.COMPLETED:
-                        return RunOutcome.COMPLETED, ""
-                    return RunOutcome.PEER_LOST, f"simulator stopped: {sim_outcome.value} at step {self.steps}"
-            else:
-                link.count_unexpected()
+                    svc.tick(self._now_s(), self._last_state)
         return RunOutcome.INTERRUPTED, f"stopped by {self.stop.describe() if self.stop else 'request'}"
+
+    def _now_s(self) -> float:
+        """Simulation time of the last state (the only clock the vehicle side sees)."""
+        return self._last_state.time_us * 1e-6 if self._last_state is not None else 0.0
+
+    def _handle(self, data: bytes, addr: Address) -> bool | tuple[RunOutcome, str]:
+        """One datagram.  True: a state from the simulator (answered); a tuple: the run ends; False: neither."""
+        link = self.link
+        if self.peer is not None and addr != self.peer:
+            link.stats.foreign += 1  # only the simulator we locked onto may feed the controller
+            return False
+        if codec.frame_msgid(data) == codec.ODOMETRY_ID:
+            try:
+                state = codec.decode_state(data)
+            except codec.CodecError:
+                link.count_unexpected()
+                return False
+            if state is None:
+                link.stats.malformed += 1
+                return False
+            link.record(data)
+            self.peer = addr
+            last = self._last_time_us
+            if last is not None and state.time_us <= last:
+                if state.time_us == last:
+                    link.send_bytes(self._last_reply, (addr,))  # the simulator re-sent: same answer
+                else:
+                    link.stats.stale += 1
+                return True
+            ref, out = self.flight.control(state)
+            link.tlog_time_us = state.time_us
+            self._last_reply = self.framer.command(out.command, self._scale)
+            link.send_bytes(self._last_reply, (addr,))
+            self._last_time_us = state.time_us
+            self.steps += 1
+            self._last_state = state
+            self.rows.append(_control_row(state.time_us, ref, out))
+            for svc in self.services:
+                svc.tick(state.time_us * 1e-6, state)
+            return True
+        msg = link.decode(data)
+        if msg is None:
+            link.stats.malformed += 1
+        elif msg.get_msgId() == HEARTBEAT:
+            link.record(data)
+            if msg.system_status == POWEROFF and addr == self.peer:
+                sim_outcome = RunOutcome.from_wire_code(msg.custom_mode)
+                if sim_outcome is RunOutcome.COMPLETED:
+                    return RunOutcome.COMPLETED, ""
+                return RunOutcome.PEER_LOST, f"simulator stopped: {sim_outcome.value} at step {self.steps}"
+        else:
+            link.count_unexpected()
+        return False
 
     def save(self, path: Path, result: AutopilotResult) -> None:
         import numpy as np

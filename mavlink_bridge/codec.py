@@ -68,9 +68,12 @@ def quaternion_to_euler(w: float, x: float, y: float, z: float) -> tuple[float, 
     if not n > 0.0:
         raise CodecError("quaternion of zero or non-finite norm")
     w, x, y, z = w / n, x / n, y / n, z / n
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     s = 2.0 * (w * y - z * x)
-    pitch = math.asin(1.0 if s > 1.0 else -1.0 if s < -1.0 else s)
+    if abs(s) >= 1.0 - 1e-12:  # gimbal lock at pitch +-90 deg: only roll -+ yaw is defined; put it in yaw
+        pitch = math.copysign(0.5 * math.pi, s)
+        return 0.0, pitch, -2.0 * math.copysign(1.0, s) * math.atan2(x, w)
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(s)
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return roll, pitch, yaw
 
@@ -278,9 +281,14 @@ def frame_msgid(data: bytes) -> int:
     return data[7] | (data[8] << 8) | (data[9] << 16)
 
 
-def _checked_payload(data: bytes, extra: int, size: int) -> bytes | None:
+def _checked_payload(data: bytes, msgid: int, extra: int, size: int) -> bytes | None:
+    """The zero-padded payload of an unsigned MAVLink 2 frame of ``msgid``, or None."""
+    if len(data) < 12 or data[0] != 0xFD:
+        return None
     n = data[1]
     if data[2] != 0 or len(data) != 12 + n or n > size:  # signed or wrong length: not on this link
+        return None
+    if (data[7] | (data[8] << 8) | (data[9] << 16)) != msgid:
         return None
     if _CRC.unpack_from(data, 10 + n)[0] != _crc(data[1 : 10 + n], extra):
         return None
@@ -293,7 +301,7 @@ def decode_state(data: bytes) -> VehicleState | None:
 
     Raises :class:`CodecError` for a valid frame whose content does not fit the link.
     """
-    p = _checked_payload(data, _ODO.crc_extra, _ODO_STRUCT.size)
+    p = _checked_payload(data, ODOMETRY_ID, _ODO.crc_extra, _ODO_STRUCT.size)
     if p is None:
         return None
     v = _ODO_STRUCT.unpack(p)
@@ -305,7 +313,7 @@ def decode_state(data: bytes) -> VehicleState | None:
 
 def decode_command(data: bytes, full_scale_rad_s: float) -> MotorCommand | None:
     """A framed HIL_ACTUATOR_CONTROLS back to the command, or None if invalid."""
-    p = _checked_payload(data, _HIL.crc_extra, _HIL_STRUCT.size)
+    p = _checked_payload(data, HIL_ACTUATOR_CONTROLS_ID, _HIL.crc_extra, _HIL_STRUCT.size)
     if p is None:
         return None
     v = _HIL_STRUCT.unpack(p)

@@ -192,27 +192,35 @@ class SitlProcess:
         sim.model.check_sane()
 
     def _await_command(self, time_us: int, data: bytes) -> MotorCommand | None:
+        """The command answering the state of ``time_us``; re-sends the state while waiting.
+
+        The silence watchdog and the re-send run on every datagram that is not
+        the answer, so a stream of junk cannot keep a silent autopilot alive.
+        """
         link, cfg = self.link, self.config
         link.set_wait_timeout(cfg.resend_s)
-        deadline = time.monotonic() + cfg.peer_timeout_s
+        now = time.monotonic()
+        deadline, resend_at = now + cfg.peer_timeout_s, now + cfg.resend_s
         while True:
             got = link.recv_raw_spin(cfg.spin_s)
-            if got is None:
-                if self._stopping():
-                    return None
-                if time.monotonic() >= deadline:
-                    raise PeerLost(
-                        f"no command from the autopilot at {self.autopilot[0]}:{self.autopilot[1]} "
-                        f"for {cfg.peer_timeout_s:g} s; last step {self.sim.steps} "
-                        f"(t = {time_us * 1e-6:.3f} s)"
-                    )
+            if got is not None:
+                command = self._dispatch(*got)
+                if command is not None:
+                    if command.time_us == time_us:
+                        return command
+                    link.stats.stale += 1
+            if self._stopping():
+                return None
+            now = time.monotonic()
+            if now >= deadline:
+                raise PeerLost(
+                    f"no command from the autopilot at {self.autopilot[0]}:{self.autopilot[1]} "
+                    f"for {cfg.peer_timeout_s:g} s; last step {self.sim.steps} "
+                    f"(t = {time_us * 1e-6:.3f} s)"
+                )
+            if now >= resend_at:
                 link.send_bytes(data, (self.autopilot,))  # re-send: the autopilot may have started late
-                continue
-            command = self._dispatch(*got)
-            if command is not None:
-                if command.time_us == time_us:
-                    return command
-                link.stats.stale += 1
+                resend_at = now + cfg.resend_s
 
     def _dispatch(self, data: bytes, addr: Address) -> MotorCommand | None:
         """A received datagram: the command it carries, or None (heartbeats handled, junk counted).
