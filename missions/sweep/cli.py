@@ -1,0 +1,106 @@
+"""``dscquad sweep SPEC.toml``: run a campaign, then write its report.
+
+Exit status: 0 all runs are in the table (whatever their outcome), 2 the
+spec or the options are wrong, 130 interrupted (rerun to resume).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from dscquad.params import ParamError
+from missions.sweep.execute import SweepError, SweepInterrupted, run_sweep, runs_per_hour
+from missions.sweep.params import describe
+from missions.sweep.spec import load_spec
+from missions.sweep.store import ResultsError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="dscquad sweep",
+        description="Run a robustness campaign (grid or Monte Carlo) over a scenario; see docs/sweeps.md.",
+    )
+    ap.add_argument("spec", nargs="?", help="a sweep spec (.toml) or the name of one in missions/sweeps/")
+    ap.add_argument("--out", help="results folder (default: runs/sweeps/<spec name>)")
+    ap.add_argument("--workers", type=int, help="local worker processes (default: all cores; 1 runs in this process)")
+    ap.add_argument(
+        "--dask",
+        metavar="ADDRESS",
+        help="run on Dask: tcp://HOST:PORT of a scheduler, or 'local' for a LocalCluster on 127.0.0.1 "
+        "(needs pip install 'dscquad[cluster]')",
+    )
+    ap.add_argument("--chunk-size", type=int, help="runs per task (default: about 1 s of work per task)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ap.add_argument(
+        "--allow-code-change",
+        action="store_true",
+        help="resume even though the simulation code changed since the table was started (keeps the old rows)",
+    )
+    ap.add_argument("--no-report", action="store_true", help="run only; do not write the report")
+    ap.add_argument("--report-only", action="store_true", help="write the report from the table; run nothing")
+    ap.add_argument("--dry-run", action="store_true", help="validate the spec and list the runs; run nothing")
+    ap.add_argument("--list-params", action="store_true", help="list the parameters a sweep can vary")
+    return ap
+
+
+def _list_params() -> None:
+    rows = describe()
+    w = max(len(r[0]) for r in rows)
+    for path, expected, doc in rows:
+        print(f"{path:<{w}}  {expected}; {doc}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    if args.list_params:
+        _list_params()
+        return 0
+    if not args.spec:
+        print("dscquad sweep: error: expected a spec (or --list-params)", file=sys.stderr)
+        return 2
+    if args.chunk_size is not None and args.chunk_size < 1:
+        print(f"dscquad sweep: error: --chunk-size {args.chunk_size}: expected at least 1", file=sys.stderr)
+        return 2
+    try:
+        spec = load_spec(args.spec)
+        out = Path(args.out) if args.out else Path("runs") / "sweeps" / spec.name
+        if args.dry_run:
+            print(
+                f"{spec.source}: {len(spec.runs)} runs of {spec.base.run.duration_s:g} s, base {spec.settings.base!r}"
+            )
+            for task in spec.runs[:20]:
+                print(f"  {task.run_id}  " + ", ".join(f"{k} = {v!r}" for k, v in task.values))
+            if len(spec.runs) > 20:
+                print(f"  ... {len(spec.runs) - 20} more")
+            return 0
+        if not args.report_only:
+            result = run_sweep(
+                spec,
+                out,
+                workers=args.workers,
+                dask=args.dask,
+                chunk_size=args.chunk_size,
+                progress=not args.no_progress,
+                allow_code_change=args.allow_code_change,
+            )
+            rate = runs_per_hour(result)
+            print(
+                f"{spec.name}: {result.computed} runs computed, {result.skipped} already in the table "
+                f"({result.diverged} diverged, {result.failed} failed) on {result.executor} x{result.workers}"
+                + (f", {rate:,.0f} runs/hour" if rate == rate else "")
+                + f" -> {out / 'results.csv'}"
+            )
+        if not args.no_report:
+            from missions.sweep.report import write_report
+
+            print(f"report -> {write_report(spec, out)}")
+    except SweepInterrupted as exc:
+        print(f"dscquad sweep: {exc}", file=sys.stderr)
+        return 130
+    except (ParamError, SweepError, ResultsError) as exc:  # ParamError includes SweepSpecError
+        print(f"dscquad sweep: error: {exc}", file=sys.stderr)
+        return 2
+    return 0

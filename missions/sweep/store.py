@@ -1,0 +1,206 @@
+"""The results table: one CSV row per finished run, appended as it finishes.
+
+Why CSV and not Parquet (docs/sweeps.md): a row is appended and flushed the
+moment its run finishes, so a kill loses at most the runs in flight.  A CSV
+line is that unit; a Parquet file is written whole (a footer at the end), so
+appending per run means either rewriting the file or one file per run.  A
+sweep of thousands of runs is a few MB of CSV; pandas/polars/pyarrow read it
+directly.  No new dependency.
+
+Crash safety: each row is one ``write`` of one line followed by flush and
+fsync.  A kill during the write leaves at most one torn last line (no
+newline); reopening the table cuts it off, so that run is simply run again.
+Numbers are written with ``repr``, which reads back to the same float.
+
+Trajectories go to ``traces.jsonl`` (one JSON object per run), written
+*before* the row: the row is the commit mark, a trace without a row is
+ignored and rewritten.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+from missions.sweep.params import BOOL, INT, STR, ParamInfo
+from missions.sweep.worker import HEAD_COLUMNS, METRIC_COLUMNS, Row, Trace
+
+RESULTS = "results.csv"
+TRACES = "traces.jsonl"
+
+
+class ResultsError(RuntimeError):
+    """A results folder cannot be used: another sweep's table, or an unreadable one."""
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v)
+    return " ".join(str(v).splitlines())  # one run, one line
+
+
+def _cut_torn_tail(path: Path) -> int:
+    """Cut a last line that has no newline (a write interrupted by a kill); return the bytes cut."""
+    with open(path, "rb+") as fh:
+        fh.seek(0, os.SEEK_END)
+        size = fh.tell()
+        if size == 0:
+            return 0
+        fh.seek(size - 1)
+        if fh.read(1) == b"\n":
+            return 0
+        pos = size - 1
+        while pos > 0:
+            step = min(4096, pos)
+            fh.seek(pos - step)
+            chunk = fh.read(step)
+            nl = chunk.rfind(b"\n")
+            if nl >= 0:
+                keep = pos - step + nl + 1
+                fh.truncate(keep)
+                return size - keep
+            pos -= step
+        fh.truncate(0)
+        return size
+
+
+class ResultsTable:
+    """``DIR/results.csv`` opened for appending; knows which runs it holds."""
+
+    def __init__(self, out_dir: str | Path, columns: Sequence[str]) -> None:
+        self.dir = Path(out_dir)
+        self.path = self.dir / RESULTS
+        self.traces_path = self.dir / TRACES
+        self.columns = tuple(columns)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.torn_bytes = 0
+        self.done: set[str] = set()
+        if self.path.exists():
+            self.torn_bytes = _cut_torn_tail(self.path)
+        if self.traces_path.exists():
+            _cut_torn_tail(self.traces_path)
+        if self.path.exists() and self.path.stat().st_size > 0:
+            with open(self.path, encoding="utf-8", newline="") as fh:
+                reader = csv.reader(fh)
+                header = tuple(next(reader))
+                if header != self.columns:
+                    raise ResultsError(
+                        f"{self.path}: its columns {list(header)} are not this sweep's {list(self.columns)}; "
+                        "expected the same spec's results (use another --out)"
+                    )
+                for rec in reader:
+                    if len(rec) != len(header):
+                        raise ResultsError(
+                            f"{self.path}: line {reader.line_num} has {len(rec)} cells, expected {len(header)}"
+                        )
+                    self.done.add(rec[0])
+        else:
+            self._write_line(self.columns, self.path)
+        self._fh = open(self.path, "a", encoding="utf-8", newline="")
+        self._tfh = open(self.traces_path, "a", encoding="utf-8")
+
+    @staticmethod
+    def _line(values: Iterable[Any]) -> str:
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow([_cell(v) for v in values])
+        return buf.getvalue()
+
+    def _write_line(self, values: Iterable[Any], path: Path) -> None:
+        with open(path, "w", encoding="utf-8", newline="") as fh:
+            fh.write(self._line(values))
+            fh.flush()
+            os.fsync(fh.fileno())
+
+    def append(self, row: Row, trace: Trace | None = None) -> None:
+        """Write the run's trace, then its row (flushed and synced): the row commits the run."""
+        if trace is not None:
+            self._tfh.write(json.dumps(trace, separators=(",", ":"), allow_nan=False) + "\n")
+            self._tfh.flush()
+        self._fh.write(self._line(row.get(c) for c in self.columns))
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        self.done.add(str(row["run_id"]))
+
+    def close(self) -> None:
+        self._fh.close()
+        self._tfh.close()
+
+    def __enter__(self) -> ResultsTable:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def sort(self) -> None:
+        """Rewrite the table in run order (atomically): the file no longer depends on completion order."""
+        self._fh.flush()
+        with open(self.path, encoding="utf-8", newline="") as fh:
+            lines = fh.readlines()
+        head, body = lines[0], lines[1:]
+        body.sort(key=lambda line: line.split(",", 1)[0])
+        tmp = self.path.with_name(f".{RESULTS}.tmp")
+        with open(tmp, "w", encoding="utf-8", newline="") as fh:
+            fh.write(head)
+            fh.writelines(body)
+            fh.flush()
+            os.fsync(fh.fileno())
+        self._fh.close()
+        os.replace(tmp, self.path)
+        self._fh = open(self.path, "a", encoding="utf-8", newline="")
+
+
+def _parse(value: str, kind: str) -> Any:
+    if value == "":
+        return None
+    if kind == BOOL:
+        return value == "true"
+    if kind == INT:
+        return int(value)
+    if kind == STR:
+        return value
+    return float(value)
+
+
+def read_results(out_dir: str | Path, params: dict[str, ParamInfo]) -> list[Row]:
+    """The rows of ``DIR/results.csv``, typed, in run order (one per run id)."""
+    path = Path(out_dir) / RESULTS
+    if not path.is_file():
+        raise ResultsError(f"{path}: no results table (run the sweep first)")
+    kinds = {"run_id": STR, "index": INT, "sample": INT, "outcome": STR, "passed": BOOL, "detail": STR}
+    kinds.update({p: info.kind for p, info in params.items()})
+    rows: dict[str, Row] = {}
+    with open(path, encoding="utf-8", newline="") as fh:
+        for rec in csv.DictReader(fh):
+            if None in rec or any(v is None for v in rec.values()):
+                continue  # a torn last line not yet repaired
+            row = {k: _parse(v, kinds.get(k, "float")) for k, v in rec.items()}
+            rows[str(row["run_id"])] = row
+    return sorted(rows.values(), key=lambda r: str(r["run_id"]))
+
+
+def read_traces(out_dir: str | Path, run_ids: set[str] | None = None) -> dict[str, Trace]:
+    """Stored trajectories by run id (the last one written wins)."""
+    path = Path(out_dir) / TRACES
+    out: dict[str, Trace] = {}
+    if not path.is_file():
+        return out
+    with open(path, encoding="utf-8") as fh:
+        for line in fh:
+            if not line.endswith("\n"):
+                break
+            tr = json.loads(line)
+            if run_ids is None or tr["run_id"] in run_ids:
+                out[tr["run_id"]] = tr
+    return out
+
+
+__all__ = ["HEAD_COLUMNS", "METRIC_COLUMNS", "ResultsError", "ResultsTable", "read_results", "read_traces"]
