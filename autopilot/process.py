@@ -20,7 +20,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from autopilot.controller import ControlOutput
 from dscquad.log_schema import control_row
@@ -37,6 +37,9 @@ from mavlink_bridge.link import (
     UdpLink,
 )
 from mavlink_bridge.link import mavlink as _mav
+
+if TYPE_CHECKING:
+    from missions.scenario import Scenario
 
 HEARTBEAT = _mav.MAVLINK_MSG_ID_HEARTBEAT
 POWEROFF = _mav.MAV_STATE_POWEROFF
@@ -56,6 +59,8 @@ class Service(Protocol):
     def on_readable(self, sock: object, now_s: float) -> None: ...
 
     def tick(self, now_s: float, measured: VehicleState | None) -> None: ...
+
+    def close(self) -> None: ...
 
 
 @dataclass
@@ -92,6 +97,7 @@ class AutopilotProcess:
         self.stop = stop
         self.services = services or []
         self.rows: list[tuple[float, ...]] = []
+        self.record = True  # keep the per-step log (off for open-ended interactive flights without --log)
         self.steps = 0
         self.failsafes = 0
         self.peer: Address | None = None
@@ -205,7 +211,8 @@ class AutopilotProcess:
             self._last_time_us = state.time_us
             self.steps += 1
             self._last_state = state
-            self.rows.append(_control_row(state.time_us, ref, out))
+            if self.record:
+                self.rows.append(_control_row(state.time_us, ref, out))
             for svc in self.services:
                 svc.tick(state.time_us * 1e-6, state)
             return True
@@ -254,7 +261,33 @@ def build_parser(prog: str = "dscquad autopilot") -> argparse.ArgumentParser:
     ap.add_argument("--timeout", type=float, default=10.0, help="seconds of simulator silence before giving up")
     ap.add_argument("--failsafe-timeout", type=float, default=0.5, help="realtime: failsafe after this silence (s)")
     ap.add_argument("--log", type=Path, default=None, help="write the controller log (.npz) here")
+    gcs = ap.add_argument_group("vehicle", "be a vehicle for ground stations and APIs (docs/vehicle.md)")
+    gcs.add_argument("--gcs", action="store_true", help="fly from MAVLink clients instead of the scenario's reference")
+    gcs.add_argument("--gcs-port", type=int, default=14550, help="ground-station port (default 14550)")
+    gcs.add_argument("--api-port", type=int, default=14540, help="API port before the instance offset (default 14540)")
+    gcs.add_argument("--home", default=None, help="LAT,LON,ALT of the local origin (default: PX4 SITL's home)")
+    gcs.add_argument("--signing-key", default=None, help="file with a 32-byte MAVLink 2 signing key (64 hex digits)")
     return ap
+
+
+def _vehicle(args: argparse.Namespace, scenario: Scenario) -> tuple[Flight, list[Service]]:
+    """The GCS-driven vehicle and its ground-station endpoint (``--gcs``)."""
+    from autopilot.vehicle import Vehicle
+    from mavlink_bridge.gcs import GcsEndpoint, load_signing_key
+    from missions.fly import parse_home
+
+    vehicle = Vehicle(scenario.nominal, scenario.gains)
+    key = load_signing_key(args.signing_key) if args.signing_key else None
+    endpoint = GcsEndpoint(
+        vehicle,
+        instance=args.instance,
+        gcs_port=args.gcs_port,
+        api_port=args.api_port,
+        origin=parse_home(args.home) if args.home else None,
+        signing_key=key,
+        signing_clock=time.time if key is not None else None,  # signing timestamps are wall-clock by spec
+    )
+    return vehicle, [endpoint]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -265,7 +298,8 @@ def main(argv: list[str] | None = None) -> int:
     stop = StopSignal()
     try:
         scenario = load_scenario(args.scenario)
-    except ScenarioError as exc:
+        flight, services = _vehicle(args, scenario) if args.gcs else (make_flight(scenario), [])
+    except (ScenarioError, ValueError, OSError) as exc:
         print(f"dscquad autopilot: error: {exc}", file=sys.stderr)
         return RunOutcome.FAILED.exit_code
     port = args.port if args.port is not None else SIM_PORT + args.instance
@@ -280,16 +314,19 @@ def main(argv: list[str] | None = None) -> int:
         peer_timeout_s=args.timeout,
         failsafe_timeout_s=args.failsafe_timeout,
     )
-    proc = AutopilotProcess(
-        make_flight(scenario), link, codec.CommandCodec(scenario.nominal.omega_max_rad_s), config, stop
-    )
+    proc = AutopilotProcess(flight, link, codec.CommandCodec(scenario.nominal.omega_max_rad_s), config, stop, services)
+    proc.record = args.log is not None or not args.gcs
     print(
         f"dscquad autopilot: {scenario.name}, {args.clock}, listening on {args.host}:{port}",
         file=sys.stderr,
         flush=True,
     )
-    with link:
-        result = proc.run()
+    try:
+        with link:
+            result = proc.run()
+    finally:
+        for svc in services:
+            svc.close()
     if args.log:
         proc.save(args.log, result)
     tail = "" if result.outcome is RunOutcome.COMPLETED else f": {result.detail}"

@@ -51,6 +51,7 @@ PROGRAMS = {
     "sitl": ("sitl.process", "the simulator process (see dscquad sitl --help)"),
     "autopilot": ("autopilot.process", "the flight-controller process (see dscquad autopilot --help)"),
     "replay": ("missions.replay", "replay the paper's Section V through both processes and write the report"),
+    "fly": ("missions.fly", "a vehicle for QGroundControl, MAVProxy and MAVSDK (see docs/vehicle.md)"),
     "sweep": ("missions.sweep.cli", "a robustness campaign: grid or Monte Carlo over a scenario (see docs/sweeps.md)"),
 }
 

@@ -95,6 +95,7 @@ class SitlProcess:
         self.config = config
         self.stop = stop
         self.rows: list[tuple[float, ...]] = []
+        self.record = True  # keep the per-step truth log (off for open-ended runs without --log)
         self.esc_timeouts = 0
         self._last_hb_us = -(10**12)
         self.framer = codec.FastFramer(SIM_SYSID, SIM_COMPID)
@@ -119,7 +120,8 @@ class SitlProcess:
             self.link.send(msg, *out)
 
     def _record(self, truth: VehicleState, clipped: bool) -> None:
-        self.rows.append((truth.time_us * 1e-6, *truth[1:], 1.0 if clipped else 0.0))
+        if self.record:
+            self.rows.append((truth.time_us * 1e-6, *truth[1:], 1.0 if clipped else 0.0))
 
     def _check_heartbeat(self, msg: _mav.MAVLink_message) -> None:
         if msg.system_status == POWEROFF:
@@ -364,6 +366,7 @@ def main(argv: list[str] | None = None) -> int:
         file=sys.stderr,
         flush=True,
     )
+    proc.record = args.log is not None or steps is not None
     with link:
         result = proc.run()
     if tlog is not None:

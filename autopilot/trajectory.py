@@ -1,0 +1,495 @@
+"""Smooth references for the cascade: jerk-limited motion with bounded v, a and j.
+
+The cascade needs X_d with its first two derivatives and psi_d with its first
+two (Section IV).  Every leg the vehicle flies (takeoff, mission leg, hold,
+reposition, return, land) is turned here into a reference whose position,
+velocity and acceleration are continuous and whose velocity, acceleration and
+jerk stay within :class:`Limits`: the reference never steps.
+
+Building blocks, all pure and clock-free (time is an argument):
+
+* :class:`Profile1D`: constant-jerk pieces from an initial (p, v, a); after its
+  last piece it holds its end point (or coasts at its end velocity).
+* :func:`plan_1d`: the time-optimal-ish jerk-limited profile from any (p, v, a)
+  to rest at a target: a velocity change to a cruise speed, a cruise, and a
+  stop; from a state that cannot stop in time it brakes first and comes back.
+* :class:`Trajectory`: the vehicle's reference in NED + yaw.  ``go_to`` flies a
+  straight line to a point (braking first when the current motion is not
+  along that line), ``hold`` brakes to rest, ``descend`` ramps to a constant
+  sink rate and keeps sinking (landing ends when the land detector says so),
+  ``yaw_to`` turns by the shorter way.  Re-planning at any instant starts from
+  the reference's own state at that instant, so continuity holds across plans.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from dscquad.types import Reference
+
+Vec3 = tuple[float, float, float]
+_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Bounds on the reference: horizontal, vertical (up/down) and yaw."""
+
+    v_h_m_s: float = 2.0
+    v_up_m_s: float = 1.0
+    v_down_m_s: float = 1.0
+    a_h_m_s2: float = 2.0
+    a_up_m_s2: float = 2.0
+    a_down_m_s2: float = 1.5
+    jerk_m_s3: float = 4.0
+    yaw_rate_rad_s: float = math.radians(45.0)
+    yaw_accel_rad_s2: float = math.radians(90.0)
+    yaw_jerk_rad_s3: float = math.radians(360.0)
+
+    def __post_init__(self) -> None:
+        for name in self.__dataclass_fields__:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"Limits.{name} = {value!r}: expected a positive finite number")
+
+    def along(self, u: Vec3) -> tuple[float, float, float]:
+        """Path-speed, path-acceleration and path-jerk bounds along unit vector ``u`` (NED)."""
+        h = math.hypot(u[0], u[1])
+        dz = u[2]
+        v = a = j = math.inf
+        if h > _EPS:
+            v, a, j = self.v_h_m_s / h, self.a_h_m_s2 / h, self.jerk_m_s3 / h
+        if abs(dz) > _EPS:
+            vz = self.v_down_m_s if dz > 0 else self.v_up_m_s
+            az = self.a_down_m_s2 if dz > 0 else self.a_up_m_s2
+            v, a, j = min(v, vz / abs(dz)), min(a, az / abs(dz)), min(j, self.jerk_m_s3 / abs(dz))
+        return v, a, j
+
+
+class State1D(NamedTuple):
+    p: float
+    v: float
+    a: float
+
+
+Pieces = list[tuple[float, float]]
+"""(duration s, jerk) pairs."""
+
+
+def _advance(s: State1D, dt: float, j: float) -> State1D:
+    return State1D(
+        s.p + s.v * dt + 0.5 * s.a * dt * dt + j * dt * dt * dt / 6.0,
+        s.v + s.a * dt + 0.5 * j * dt * dt,
+        s.a + j * dt,
+    )
+
+
+def _integrate(s: State1D, pieces: Pieces) -> State1D:
+    for dt, j in pieces:
+        s = _advance(s, dt, j)
+    return s
+
+
+class Profile1D:
+    """Constant-jerk pieces from ``start``.
+
+    After the last piece the profile holds ``final_p`` at rest (``coast=False``)
+    or keeps its end velocity with zero acceleration (``coast=True``).
+    """
+
+    def __init__(self, start: State1D, pieces: Pieces, *, coast: bool = False, final_p: float | None = None) -> None:
+        self.start = start
+        self.pieces = [(dt, j) for dt, j in pieces if dt > 1e-12]
+        self.coast = coast
+        self._t0: list[float] = []
+        self._s0: list[State1D] = []
+        t, s = 0.0, start
+        for dt, j in self.pieces:
+            self._t0.append(t)
+            self._s0.append(s)
+            s = _advance(s, dt, j)
+            t += dt
+        self.duration = t
+        if coast:
+            self.end = State1D(s.p, s.v, 0.0)
+        else:
+            self.end = State1D(s.p if final_p is None else final_p, 0.0, 0.0)
+
+    def at(self, t: float) -> tuple[float, float, float, float]:
+        """(p, v, a, jerk) at ``t`` seconds after the start."""
+        if t <= 0.0 and not self.pieces:
+            return self.end.p, self.end.v, 0.0, 0.0
+        if t >= self.duration:
+            e = self.end
+            if self.coast:
+                return e.p + e.v * (t - self.duration), e.v, 0.0, 0.0
+            return e.p, 0.0, 0.0, 0.0
+        t = max(t, 0.0)
+        k = len(self._t0) - 1
+        while k > 0 and self._t0[k] > t:
+            k -= 1
+        dt, j = t - self._t0[k], self.pieces[k][1]
+        s = _advance(self._s0[k], dt, j)
+        return s.p, s.v, s.a, j
+
+
+def velocity_change(v0: float, a0: float, v1: float, a_max: float, j_max: float) -> Pieces:
+    """Pieces that take (v0, a0) to (v1, 0) with |a| <= max(a_max, |a0|), |j| <= j_max."""
+    a_max = max(a_max, abs(a0))
+    v_if_zeroed = v0 + a0 * abs(a0) / (2.0 * j_max)
+    if abs(v_if_zeroed - v1) < 1e-12:
+        return [(abs(a0) / j_max, -math.copysign(j_max, a0))] if abs(a0) > 0.0 else []
+    s = 1.0 if v1 > v_if_zeroed else -1.0
+    # Work in the direction s: ramp a to s*x, hold, ramp to zero.
+    a0s, dv = s * a0, s * (v1 - v0)
+    x2 = j_max * dv + 0.5 * a0s * a0s
+    x = math.sqrt(max(x2, 0.0))
+    hold = 0.0
+    if x > a_max:
+        x = a_max
+        hold = max((dv - (2.0 * a_max * a_max - a0s * a0s) / (2.0 * j_max)) / a_max, 0.0)
+    ramp1 = abs(x - a0s) / j_max
+    j1 = s * math.copysign(j_max, x - a0s)
+    return [(ramp1, j1), (hold, 0.0), (x / j_max, -s * j_max)]
+
+
+def rest_to_rest(distance: float, v_max: float, a_max: float, j_max: float) -> Pieces:
+    """The 7-phase jerk-limited profile over ``distance`` >= 0 from rest to rest."""
+    if distance <= 0.0:
+        return []
+    v = v_max
+    if v * v_accel_time(v, a_max, j_max) > distance:
+        # Cannot reach v_max: find the peak speed whose accel+decel covers the distance.
+        v_tri = (distance * math.sqrt(j_max) / 2.0) ** (2.0 / 3.0)
+        if v_tri <= a_max * a_max / j_max:
+            v = v_tri
+        else:
+            r = a_max / j_max
+            v = 0.5 * a_max * (-r + math.sqrt(r * r + 4.0 * distance / a_max))
+        v = min(v, v_max)
+    up = velocity_change(0.0, 0.0, v, a_max, j_max)
+    down = velocity_change(v, 0.0, 0.0, a_max, j_max)
+    covered = _integrate(State1D(0.0, 0.0, 0.0), up + down).p
+    cruise = max(distance - covered, 0.0) / v if v > 0.0 else 0.0
+    return up + [(cruise, 0.0)] + down
+
+
+def v_accel_time(v: float, a_max: float, j_max: float) -> float:
+    """Duration of the jerk-limited ramp from rest to speed ``v``."""
+    if v * j_max >= a_max * a_max:
+        return v / a_max + a_max / j_max
+    return 2.0 * math.sqrt(v / j_max)
+
+
+def plan_1d(start: State1D, target: float, v_max: float, a_max: float, j_max: float) -> Pieces:
+    """Pieces from any ``start`` to rest at ``target`` within the bounds."""
+    d = target - start.p
+    if d < 0.0:
+        flipped = plan_1d(State1D(-start.p, -start.v, -start.a), -target, v_max, a_max, j_max)
+        return [(dt, -j) for dt, j in flipped]
+    a0 = max(min(start.a, a_max), -a_max)
+    s0 = State1D(start.p, start.v, a0)
+    if abs(s0.v) < 1e-12 and abs(s0.a) < 1e-12:
+        return rest_to_rest(d, v_max, a_max, j_max)
+    stop = velocity_change(s0.v, s0.a, 0.0, a_max, j_max)
+    stop_end = _integrate(s0, stop)
+    v_zeroed = s0.v + s0.a * abs(s0.a) / (2.0 * j_max)
+    if stop_end.p > target + 1e-9 or v_zeroed < 0.0:
+        # Overshoot is unavoidable (or we move away): stop, then come back from rest.
+        rest = rest_to_rest(abs(target - stop_end.p), v_max, a_max, j_max)
+        if target < stop_end.p:
+            rest = [(dt, -j) for dt, j in rest]
+        return stop + rest
+
+    def plan(vc: float) -> tuple[Pieces, Pieces, float]:
+        change = velocity_change(s0.v, s0.a, vc, a_max, j_max)
+        decel = velocity_change(vc, 0.0, 0.0, a_max, j_max)
+        covered = _integrate(s0, change + decel).p - s0.p
+        return change, decel, covered
+
+    vc = v_max
+    change, decel, covered = plan(vc)
+    if covered > d:
+        lo, hi = 0.0, v_max  # f(0) is the stopping distance, which fits
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            if plan(mid)[2] > d:
+                hi = mid
+            else:
+                lo = mid
+        vc = lo
+        if vc < 0.05 * v_max:
+            # Barely more than the stopping distance: stop, then creep the rest from rest.
+            return stop + rest_to_rest(max(target - stop_end.p, 0.0), v_max, a_max, j_max)
+        change, decel, covered = plan(vc)
+    cruise = (d - covered) / vc if vc > 1e-9 else 0.0
+    return change + [(max(cruise, 0.0), 0.0)] + decel
+
+
+def wrap_pi(angle: float) -> float:
+    """``angle`` wrapped to [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class _Motion:
+    """A 3D motion relative to its start time."""
+
+    duration: float = 0.0
+
+    def at(self, t: float) -> tuple[Vec3, Vec3, Vec3]:
+        raise NotImplementedError
+
+
+class _Rest(_Motion):
+    def __init__(self, p: Vec3) -> None:
+        self.p = p
+
+    def at(self, t: float) -> tuple[Vec3, Vec3, Vec3]:
+        return self.p, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+
+
+class _Line(_Motion):
+    def __init__(self, origin: Vec3, u: Vec3, profile: Profile1D) -> None:
+        self.origin, self.u, self.profile = origin, u, profile
+        self.duration = profile.duration
+
+    def at(self, t: float) -> tuple[Vec3, Vec3, Vec3]:
+        s, v, a, _ = self.profile.at(t)
+        o, u = self.origin, self.u
+        return (
+            (o[0] + u[0] * s, o[1] + u[1] * s, o[2] + u[2] * s),
+            (u[0] * v, u[1] * v, u[2] * v),
+            (u[0] * a, u[1] * a, u[2] * a),
+        )
+
+
+class _PerAxis(_Motion):
+    def __init__(self, profiles: Sequence[Profile1D]) -> None:
+        self.profiles = list(profiles)
+        self.duration = max(p.duration for p in self.profiles) if not any(p.coast for p in profiles) else math.inf
+
+    def at(self, t: float) -> tuple[Vec3, Vec3, Vec3]:
+        n, e, d = (p.at(t) for p in self.profiles)
+        return (n[0], e[0], d[0]), (n[1], e[1], d[1]), (n[2], e[2], d[2])
+
+    def end_point(self) -> Vec3:
+        n, e, d = (p.end.p for p in self.profiles)
+        return (n, e, d)
+
+
+class _Chain(_Motion):
+    def __init__(self, parts: Sequence[_Motion]) -> None:
+        self.parts = list(parts)
+        self.duration = sum(p.duration for p in self.parts)
+
+    def at(self, t: float) -> tuple[Vec3, Vec3, Vec3]:
+        for part in self.parts[:-1]:
+            if t < part.duration:
+                return part.at(t)
+            t -= part.duration
+        return self.parts[-1].at(t)
+
+
+class _Free(_Motion):
+    """A state handed over from outside (offboard): extrapolated at constant acceleration until re-planned."""
+
+    def __init__(self, p: Vec3, v: Vec3, a: Vec3) -> None:
+        self.p, self.v, self.a = p, v, a
+        self.duration = math.inf
+
+    def at(self, t: float) -> tuple[Vec3, Vec3, Vec3]:
+        p, v, a = self.p, self.v, self.a
+        return (
+            tuple(p[i] + v[i] * t + 0.5 * a[i] * t * t for i in range(3)),  # type: ignore[return-value]
+            tuple(v[i] + a[i] * t for i in range(3)),
+            a,
+        )
+
+
+class Trajectory:
+    """The vehicle's reference: position NED and yaw, each a jerk-limited plan."""
+
+    def __init__(self, time_s: float, position_ned: Vec3, yaw_rad: float) -> None:
+        self.reset(time_s, position_ned, yaw_rad)
+
+    # -- state ---------------------------------------------------------------
+    def reset(self, time_s: float, position_ned: Vec3, yaw_rad: float) -> None:
+        """Put the reference at rest at ``position_ned``, ``yaw_rad`` (a hard reset: not continuous)."""
+        self._t0 = time_s
+        self._motion: _Motion = _Rest(tuple(float(x) for x in position_ned))  # type: ignore[arg-type]
+        self._yaw_t0 = time_s
+        self._yaw = Profile1D(State1D(yaw_rad, 0.0, 0.0), [])
+        self.target: Vec3 = tuple(float(x) for x in position_ned)  # type: ignore[assignment]
+
+    def hand_over(self, time_s: float, p: Vec3, v: Vec3, a: Vec3, yaw: float, yaw_rate: float, yaw_acc: float) -> None:
+        """Continue from a reference made elsewhere (offboard) so the next plan starts from it."""
+        self._t0 = time_s
+        self._motion = _Free(p, v, a)
+        self._yaw_t0 = time_s
+        self._yaw = Profile1D(State1D(yaw, yaw_rate, yaw_acc), [], coast=True)
+        self.target = p
+
+    def state(self, time_s: float) -> tuple[Vec3, Vec3, Vec3]:
+        return self._motion.at(time_s - self._t0)
+
+    def yaw_state(self, time_s: float) -> State1D:
+        p, v, a, _ = self._yaw.at(time_s - self._yaw_t0)
+        return State1D(p, v, a)
+
+    def finished(self, time_s: float) -> bool:
+        """True when both position and yaw plans have come to rest."""
+        return time_s - self._t0 >= self._motion.duration - 1e-9 and time_s - self._yaw_t0 >= self._yaw.duration - 1e-9
+
+    def end_time(self) -> float:
+        return max(self._t0 + self._motion.duration, self._yaw_t0 + self._yaw.duration)
+
+    def sample(self, time_s: float) -> Reference:
+        p, v, a = self.state(time_s)
+        y = self._yaw.at(time_s - self._yaw_t0)
+        return Reference(p[0], p[1], p[2], y[0], v[0], v[1], v[2], y[1], a[0], a[1], a[2], y[2])
+
+    # -- plans ---------------------------------------------------------------
+    def go_to(self, time_s: float, target: Vec3, limits: Limits) -> float:
+        """Fly a straight line to ``target`` and stop there; returns the time of arrival."""
+        p, v, a = self.state(time_s)
+        target = (float(target[0]), float(target[1]), float(target[2]))
+        delta = (target[0] - p[0], target[1] - p[1], target[2] - p[2])
+        dist = math.sqrt(delta[0] ** 2 + delta[1] ** 2 + delta[2] ** 2)
+        moving = max(abs(x) for x in v + a) > 1e-9
+        self.target = target
+        if dist < 1e-9 and not moving:
+            self._set(time_s, _Rest(target))
+            return time_s
+        if dist >= 1e-9:
+            u = (delta[0] / dist, delta[1] / dist, delta[2] / dist)
+        else:
+            u = _unit(v) if max(abs(x) for x in v) > 1e-9 else _unit(a)
+        if _parallel(v, u) and _parallel(a, u):
+            vmax, amax, jmax = limits.along(u)
+            s0 = State1D(0.0, _dot(v, u), _dot(a, u))
+            pieces = plan_1d(s0, dist, vmax, amax, jmax)
+            self._set(time_s, _Line(p, u, Profile1D(s0, pieces, final_p=dist)))
+        else:
+            brake, stop = self._stop(p, v, a, limits)
+            line = self._line(stop, target, limits)
+            self._set(time_s, _Chain([brake, line]))
+        return self._t0 + self._motion.duration
+
+    def hold(self, time_s: float, limits: Limits) -> Vec3:
+        """Brake to rest as soon as the limits allow; returns where the reference stops."""
+        p, v, a = self.state(time_s)
+        if max(abs(x) for x in v + a) <= 1e-9:
+            self._set(time_s, _Rest(p))
+            self.target = p
+            return p
+        motion, end = self._stop(p, v, a, limits)
+        self._set(time_s, motion)
+        self.target = end
+        return end
+
+    def descend(self, time_s: float, sink_m_s: float, limits: Limits) -> None:
+        """Brake horizontally and ramp to a steady sink rate, then keep sinking (landing)."""
+        p, v, a = self.state(time_s)
+        vh, ah = (v[0], v[1], 0.0), (a[0], a[1], 0.0)
+        if max(abs(x) for x in vh) > 1e-9:
+            u, colinear = _unit(vh), _parallel(ah, _unit(vh))
+        else:
+            u, colinear = _unit(ah), True
+        profiles: list[Profile1D] = []
+        if colinear:
+            sv, sa = _dot(vh, u), max(min(_dot(ah, u), limits.a_h_m_s2), -limits.a_h_m_s2)
+            pieces = velocity_change(sv, sa, 0.0, limits.a_h_m_s2, limits.jerk_m_s3)
+            for i in (0, 1):
+                c = u[i]
+                profiles.append(Profile1D(State1D(p[i], c * sv, c * sa), [(dt, c * j) for dt, j in pieces]))
+        else:
+            ah_axis, jh = limits.a_h_m_s2 / math.sqrt(2.0), limits.jerk_m_s3 / math.sqrt(3.0)
+            for i in (0, 1):
+                s0 = State1D(p[i], v[i], max(min(a[i], ah_axis), -ah_axis))
+                profiles.append(Profile1D(s0, velocity_change(s0.v, s0.a, 0.0, ah_axis, jh)))
+        ad = max(limits.a_down_m_s2, limits.a_up_m_s2)
+        s0 = State1D(p[2], v[2], max(min(a[2], ad), -ad))
+        pieces = velocity_change(s0.v, s0.a, abs(sink_m_s), min(limits.a_down_m_s2, limits.a_up_m_s2), limits.jerk_m_s3)
+        profiles.append(Profile1D(s0, pieces, coast=True))
+        self._set(time_s, _PerAxis(profiles))
+        self.target = (profiles[0].end.p, profiles[1].end.p, math.inf)
+
+    def yaw_to(self, time_s: float, yaw_rad: float, limits: Limits) -> None:
+        """Turn to ``yaw_rad`` by the shorter way (the reference yaw is not wrapped)."""
+        s = self.yaw_state(time_s)
+        target = s.p + wrap_pi(yaw_rad - s.p)
+        pieces = plan_1d(s, target, limits.yaw_rate_rad_s, limits.yaw_accel_rad_s2, limits.yaw_jerk_rad_s3)
+        self._yaw_t0 = time_s
+        self._yaw = Profile1D(s, pieces, final_p=target)
+
+    def yaw_hold(self, time_s: float, limits: Limits) -> None:
+        """Stop turning as soon as the limits allow."""
+        s = self.yaw_state(time_s)
+        a = max(min(s.a, limits.yaw_accel_rad_s2), -limits.yaw_accel_rad_s2)
+        pieces = velocity_change(s.v, a, 0.0, limits.yaw_accel_rad_s2, limits.yaw_jerk_rad_s3)
+        self._yaw_t0 = time_s
+        self._yaw = Profile1D(State1D(s.p, s.v, a), pieces)
+
+    # -- helpers -------------------------------------------------------------
+    def _set(self, time_s: float, motion: _Motion) -> None:
+        self._t0 = time_s
+        self._motion = motion
+
+    @classmethod
+    def _stop(cls, p: Vec3, v: Vec3, a: Vec3, limits: Limits) -> tuple[_Motion, Vec3]:
+        """The quickest stop: along the line of motion when v and a share it, else per axis."""
+        if max(abs(x) for x in v) > 1e-9:
+            u, colinear = _unit(v), _parallel(a, _unit(v))
+        else:
+            u, colinear = _unit(a), True
+        if colinear:
+            vmax, amax, jmax = limits.along(u)
+            s0 = State1D(0.0, _dot(v, u), max(min(_dot(a, u), amax), -amax))
+            prof = Profile1D(s0, velocity_change(s0.v, s0.a, 0.0, amax, jmax))
+            line = _Line(p, u, prof)
+            return line, line.at(prof.duration)[0]
+        brake = cls._brake(p, v, a, limits)
+        return brake, brake.end_point()
+
+    @staticmethod
+    def _brake(p: Vec3, v: Vec3, a: Vec3, limits: Limits) -> _PerAxis:
+        """Per-axis braking, with per-axis bounds scaled so the vector bounds hold."""
+        ah, jh = limits.a_h_m_s2 / math.sqrt(2.0), limits.jerk_m_s3 / math.sqrt(3.0)
+        ad = min(limits.a_down_m_s2, limits.a_up_m_s2)
+        profiles = []
+        for i, amax in ((0, ah), (1, ah), (2, ad)):
+            s0 = State1D(p[i], v[i], max(min(a[i], amax), -amax))
+            profiles.append(Profile1D(s0, velocity_change(s0.v, s0.a, 0.0, amax, jh)))
+        return _PerAxis(profiles)
+
+    @staticmethod
+    def _line(start: Vec3, target: Vec3, limits: Limits) -> _Motion:
+        delta = (target[0] - start[0], target[1] - start[1], target[2] - start[2])
+        dist = math.sqrt(sum(x * x for x in delta))
+        if dist < 1e-9:
+            return _Rest(target)
+        u = (delta[0] / dist, delta[1] / dist, delta[2] / dist)
+        vmax, amax, jmax = limits.along(u)
+        prof = Profile1D(State1D(0.0, 0.0, 0.0), rest_to_rest(dist, vmax, amax, jmax), final_p=dist)
+        return _Line(start, u, prof)
+
+
+def _dot(a: Vec3, b: Vec3) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _unit(a: Vec3) -> Vec3:
+    n = math.sqrt(_dot(a, a))
+    if n < 1e-12:
+        return (1.0, 0.0, 0.0)
+    return (a[0] / n, a[1] / n, a[2] / n)
+
+
+def _parallel(x: Vec3, u: Vec3) -> bool:
+    """``x`` lies along unit ``u`` (either sign), or is zero."""
+    k = _dot(x, u)
+    r = (x[0] - k * u[0], x[1] - k * u[1], x[2] - k * u[2])
+    return math.sqrt(_dot(r, r)) <= 1e-6 * max(1.0, abs(k))

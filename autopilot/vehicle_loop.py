@@ -1,0 +1,165 @@
+"""An in-process vehicle: Simulator (with ground) + Vehicle + GcsEndpoint, paced by the wall clock.
+
+For interactive use (``dscquad fly``) and for client tests before the
+two-process autopilot carries the same Vehicle and GcsEndpoint.  One
+background thread runs the whole loop, so the Vehicle is only ever touched by
+that thread (use :meth:`VehicleLoop.call` to act on it from outside)::
+
+    with VehicleLoop("nominal", instance=3) as loop:
+        ...  # clients talk to 127.0.0.1:14550 / 14543
+    # stopped and sockets closed here
+
+Pacing: the simulation advances ``speed`` seconds per wall-clock second in
+steps of the scenario's dt (500 Hz for 2 ms); ``speed=0`` runs as fast as the
+CPU allows.  The endpoint's clock is the simulation time, so ground-station
+rates are in simulation seconds.  If the loop falls more than ``MAX_LAG_S``
+behind (a busy machine), it drops the backlog and carries on from now.
+"""
+
+from __future__ import annotations
+
+import queue
+import select
+import threading
+import time
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+from autopilot.geo import GeoOrigin
+from autopilot.vehicle import Vehicle
+from mavlink_bridge.gcs import GcsEndpoint
+from missions.scenario import Scenario, load_scenario
+from sitl.model import ModelDiverged
+from sitl.simulator import Simulator
+
+T = TypeVar("T")
+
+
+class LoopError(RuntimeError):
+    """The loop stopped on an error (the cause is chained)."""
+
+
+class VehicleLoop:
+    MAX_LAG_S = 0.25
+    MAX_STEPS_PER_WAKE = 100
+
+    def __init__(
+        self,
+        scenario: str | Scenario = "nominal",
+        *,
+        speed: float = 1.0,
+        origin: GeoOrigin | None = None,
+        **endpoint_kwargs: Any,
+    ) -> None:
+        """``endpoint_kwargs`` go to :class:`GcsEndpoint` (instance, gcs_port, signing_key...)."""
+        if not (speed >= 0.0):
+            raise ValueError(f"speed = {speed!r}: expected >= 0 (0: as fast as possible)")
+        self.scenario = load_scenario(scenario) if isinstance(scenario, str) else scenario
+        sc = self.scenario
+        self.speed = speed
+        self.sim = Simulator(sc.plant, sc.run.dt_s, sc.initial.to_state(), sc.wind, sc.noise, ground_down_m=0.0)
+        self.vehicle = Vehicle(sc.nominal, sc.gains)
+        self.endpoint = GcsEndpoint(self.vehicle, origin=origin, **endpoint_kwargs)
+        self.error: BaseException | None = None
+        self.steps = 0
+        self.lag_resets = 0
+        self._stop = threading.Event()
+        self._calls: queue.Queue[tuple[Callable[[], Any], queue.Queue[tuple[bool, Any]]]] = queue.Queue()
+        self._thread: threading.Thread | None = None
+
+    # -- life cycle ------------------------------------------------------------
+    def start(self) -> VehicleLoop:
+        if self._thread is not None:
+            raise RuntimeError("VehicleLoop already started")
+        self._thread = threading.Thread(target=self._run, name="dscquad-vehicle-loop", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Stop the loop and close the sockets (idempotent)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            if self._thread.is_alive():  # pragma: no cover - a wedged loop
+                raise LoopError(f"vehicle loop did not stop within {timeout_s} s")
+        self.endpoint.close()
+
+    def __enter__(self) -> VehicleLoop:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    @property
+    def sim_time_s(self) -> float:
+        return self.sim.time_us * 1e-6
+
+    def call(self, fn: Callable[[], T], timeout_s: float = 5.0) -> T:
+        """Run ``fn`` in the loop thread between two steps and return its result."""
+        if not self.running:
+            raise LoopError("vehicle loop is not running") from self.error
+        reply: queue.Queue[tuple[bool, Any]] = queue.Queue(maxsize=1)
+        self._calls.put((fn, reply))
+        try:
+            ok, value = reply.get(timeout=timeout_s)
+        except queue.Empty:
+            raise LoopError(f"vehicle loop did not answer within {timeout_s} s") from self.error
+        if not ok:
+            raise value
+        return value  # type: ignore[no-any-return]
+
+    # -- the loop ----------------------------------------------------------------
+    def step(self) -> None:
+        """One control step (also usable without the thread, for tests)."""
+        measured = self.sim.observe()
+        _, out = self.vehicle.control(measured)
+        self.sim.advance(out.command)
+        self.steps += 1
+        self.endpoint.tick(self.sim_time_s, measured)
+
+    def _serve_calls(self) -> None:
+        while True:
+            try:
+                fn, reply = self._calls.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                reply.put((True, fn()))
+            except Exception as exc:  # noqa: BLE001 - handed back to the caller's thread
+                reply.put((False, exc))
+
+    def _run(self) -> None:
+        dt = self.sim.model.dt_s
+        socks = self.endpoint.sockets()
+        wall0, sim0 = time.monotonic(), self.sim_time_s
+        try:
+            while not self._stop.is_set():
+                now = time.monotonic()
+                target = sim0 + (now - wall0) * self.speed if self.speed > 0 else self.sim_time_s + dt
+                n = 0
+                while self.sim_time_s + 1e-9 < target and n < self.MAX_STEPS_PER_WAKE:
+                    self.step()
+                    n += 1
+                if self.speed > 0 and target - self.sim_time_s > self.MAX_LAG_S * self.speed:
+                    wall0, sim0 = time.monotonic(), self.sim_time_s
+                    self.lag_resets += 1
+                self._serve_calls()
+                if self.speed > 0:
+                    next_wall = wall0 + (self.sim_time_s + dt - sim0) / self.speed
+                    timeout = min(max(next_wall - time.monotonic(), 0.0), 0.05)
+                else:
+                    timeout = 0.0
+                readable, _, _ = select.select(socks, [], [], timeout)
+                for sock in readable:
+                    self.endpoint.on_readable(sock, self.sim_time_s)
+        except ModelDiverged as exc:
+            self.error = exc
+        except Exception as exc:  # noqa: BLE001 - recorded; the thread must not die silently
+            self.error = exc
+            raise
+        finally:
+            self._serve_calls()

@@ -1,0 +1,231 @@
+"""The vehicle's parameters as a flat, named registry (what the parameter protocol serves).
+
+Each parameter has a name (at most 16 characters, PX4 names where PX4 has the
+same parameter), a unit, a valid range and a default.  Three groups:
+
+* the controller's gains, ``DSC_<AXIS>_<LAM|ETA1|ETA2|C>`` for X, Y, Z, ROLL,
+  PITCH, YAW, plus ``DSC_TAU_THETA``, ``DSC_TAU_PHI`` and ``DSC_MAX_TILT``
+  (ranges from :class:`autopilot.params.AxisGains` / ``ControllerGains``);
+* the nominal model, ``NOM_*`` (ranges from :class:`dscquad.vehicle_params.QuadrotorParams`);
+* flight and failsafe settings with PX4's names and meanings (``MIS_TAKEOFF_ALT``,
+  ``MPC_XY_CRUISE``, ``COM_OF_LOSS_T``...), plus ``DSC_TEL_LOSS_T`` for the
+  loss of the state telemetry this autopilot flies on.
+
+A set outside the range (or not finite, or not a whole number for an integer
+parameter, or one that makes the gains or the model invalid) raises
+:class:`ParamRangeError` and leaves the value unchanged.  ``version`` counts
+accepted changes; the :class:`autopilot.vehicle.Vehicle` applies gains and the
+nominal model on the next control step after a change.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+from autopilot.params import AxisGains, ControllerGains, NominalModel
+from dscquad.params import ParamError, spec
+
+
+class ParamRangeError(ParamError):
+    """A parameter set was refused; the message says why.  The value is unchanged."""
+
+
+class UnknownParamError(KeyError):
+    """No parameter has that name or index."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    unit: str
+    lo: float
+    hi: float
+    default: float
+    doc: str
+    lo_open: bool = False
+    integer: bool = False
+
+    def check(self, value: float) -> None:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ParamRangeError(f"{self.name} = {value!r}: expected a finite number")
+        low_bad = value <= self.lo if self.lo_open else value < self.lo
+        if low_bad or value > self.hi:
+            lo = "(" if self.lo_open else "["
+            raise ParamRangeError(f"{self.name} = {value:g}: out of range {lo}{self.lo:g}, {self.hi:g}] {self.unit}")
+        if self.integer and value != round(value):
+            raise ParamRangeError(f"{self.name} = {value:g}: expected a whole number")
+
+
+AXES = (("X", "x"), ("Y", "y"), ("Z", "z"), ("ROLL", "roll"), ("PITCH", "pitch"), ("YAW", "yaw"))
+GAIN_FIELDS = (("LAM", "lam"), ("ETA1", "eta1"), ("ETA2", "eta2"), ("C", "c"))
+GAIN_TOP = (("DSC_TAU_THETA", "tau_theta_s"), ("DSC_TAU_PHI", "tau_phi_s"), ("DSC_MAX_TILT", "max_tilt_rad"))
+MODEL_FIELDS = (
+    ("NOM_MASS", "mass_kg"),
+    ("NOM_IXX", "ixx_kg_m2"),
+    ("NOM_IYY", "iyy_kg_m2"),
+    ("NOM_IZZ", "izz_kg_m2"),
+    ("NOM_KF", "k_f_n_s2"),
+    ("NOM_KM", "k_m_nm_s2"),
+    ("NOM_CT", "c_t_n_s_m"),
+    ("NOM_CR", "c_r_nm_s2"),
+    ("NOM_ARM", "arm_m"),
+    ("NOM_IR", "rotor_inertia_kg_m2"),
+    ("NOM_OMEGA_MIN", "omega_min_rad_s"),
+    ("NOM_OMEGA_MAX", "omega_max_rad_s"),
+    ("NOM_G", "g_m_s2"),
+)
+
+#: Flight and failsafe parameters: name, unit, lo, hi, default, doc, integer.
+FLIGHT_PARAMS: tuple[tuple[str, str, float, float, float, str, bool], ...] = (
+    ("MIS_TAKEOFF_ALT", "m", 0.5, 100.0, 2.5, "takeoff altitude above home when the command gives none", False),
+    ("MPC_XY_CRUISE", "m/s", 0.1, 10.0, 2.0, "horizontal speed of mission legs, reposition and return", False),
+    ("MPC_XY_VEL_MAX", "m/s", 0.1, 15.0, 5.0, "highest horizontal speed DO_CHANGE_SPEED may ask for", False),
+    ("MPC_Z_V_AUTO_UP", "m/s", 0.1, 5.0, 1.0, "climb speed in automatic modes", False),
+    ("MPC_Z_V_AUTO_DN", "m/s", 0.1, 5.0, 1.0, "descent speed in automatic modes", False),
+    ("MPC_ACC_HOR", "m/s^2", 0.1, 10.0, 2.0, "horizontal acceleration bound of the reference", False),
+    ("MPC_ACC_UP_MAX", "m/s^2", 0.1, 10.0, 2.0, "upward acceleration bound of the reference", False),
+    ("MPC_ACC_DOWN_MAX", "m/s^2", 0.1, 10.0, 1.5, "downward acceleration bound of the reference", False),
+    ("MPC_JERK_AUTO", "m/s^3", 0.1, 50.0, 4.0, "jerk bound of the reference", False),
+    ("MPC_LAND_SPEED", "m/s", 0.1, 3.0, 0.7, "sink rate of the final descent when landing", False),
+    ("MPC_TKO_SPEED", "m/s", 0.1, 5.0, 1.0, "climb speed of a takeoff", False),
+    ("MPC_YAWRAUTO_MAX", "deg/s", 1.0, 360.0, 45.0, "yaw rate bound of the reference", False),
+    ("NAV_ACC_RAD", "m", 0.05, 20.0, 0.5, "default horizontal acceptance radius of a waypoint", False),
+    ("NAV_MC_ALT_RAD", "m", 0.05, 20.0, 0.5, "vertical acceptance radius of a waypoint", False),
+    ("RTL_RETURN_ALT", "m", 0.5, 200.0, 5.0, "lowest altitude above home of a return to launch", False),
+    ("COM_DISARM_LAND", "s", -1.0, 20.0, 2.0, "disarm this long after landing (< 0: never)", False),
+    ("COM_DISARM_PRFLT", "s", -1.0, 60.0, 10.0, "disarm this long after arming without takeoff (< 0: never)", False),
+    ("COM_OF_LOSS_T", "s", 0.05, 60.0, 1.0, "offboard setpoints older than this are lost (then Hold)", False),
+    ("COM_DL_LOSS_T", "s", 1.0, 300.0, 10.0, "ground-station heartbeats older than this: data link lost", False),
+    ("NAV_DLL_ACT", "enum", 0.0, 3.0, 0.0, "on data link loss in flight: 0 none, 1 Hold, 2 Return, 3 Land", True),
+    ("DSC_TEL_LOSS_T", "s", 0.01, 10.0, 0.5, "state telemetry older than this is lost (then Land when flying)", False),
+)
+
+
+def _specs() -> list[ParamSpec]:
+    out: list[ParamSpec] = []
+    defaults = ControllerGains()
+    for axis, attr in AXES:
+        axis_gains = getattr(defaults, attr)
+        for suffix, field in GAIN_FIELDS:
+            m = spec(AxisGains, field)
+            out.append(
+                ParamSpec(
+                    f"DSC_{axis}_{suffix}",
+                    m["unit"],
+                    m["lo"],
+                    m["hi"],
+                    getattr(axis_gains, field),
+                    f"{attr} axis: {m['doc']}",
+                    m["lo_open"],
+                )
+            )
+    for name, field in GAIN_TOP:
+        m = spec(ControllerGains, field)
+        out.append(ParamSpec(name, m["unit"], m["lo"], m["hi"], getattr(defaults, field), m["doc"], m["lo_open"]))
+    nominal = NominalModel()
+    for name, field in MODEL_FIELDS:
+        m = spec(NominalModel, field)
+        out.append(
+            ParamSpec(name, m["unit"], m["lo"], m["hi"], getattr(nominal, field), f"nominal {m['doc']}", m["lo_open"])
+        )
+    for name, unit, lo, hi, default, doc, integer in FLIGHT_PARAMS:
+        out.append(ParamSpec(name, unit, lo, hi, default, doc, integer=integer))
+    for s in out:
+        if len(s.name) > 16:  # pragma: no cover - a programming error
+            raise AssertionError(f"parameter name {s.name!r} is longer than 16 characters")
+    return out
+
+
+SPECS: tuple[ParamSpec, ...] = tuple(_specs())
+_INDEX = {s.name: i for i, s in enumerate(SPECS)}
+
+
+class VehicleParams:
+    """Named values with ranges; the current gains and nominal model are built from them."""
+
+    def __init__(self, nominal: NominalModel | None = None, gains: ControllerGains | None = None) -> None:
+        self._values = [s.default for s in SPECS]
+        self.gains = gains if gains is not None else ControllerGains()
+        self.nominal = nominal if nominal is not None else NominalModel()
+        for axis, attr in AXES:
+            ax = getattr(self.gains, attr)
+            for suffix, field in GAIN_FIELDS:
+                self._values[_INDEX[f"DSC_{axis}_{suffix}"]] = float(getattr(ax, field))
+        for name, field in GAIN_TOP:
+            self._values[_INDEX[name]] = float(getattr(self.gains, field))
+        for name, field in MODEL_FIELDS:
+            self._values[_INDEX[name]] = float(getattr(self.nominal, field))
+        self.version = 0
+
+    # -- lookup --------------------------------------------------------------
+    def __len__(self) -> int:
+        return len(SPECS)
+
+    def __iter__(self) -> Iterator[tuple[str, float]]:
+        return iter(zip((s.name for s in SPECS), self._values))
+
+    def __contains__(self, name: object) -> bool:
+        return name in _INDEX
+
+    @staticmethod
+    def names() -> list[str]:
+        return [s.name for s in SPECS]
+
+    @staticmethod
+    def index(name: str) -> int:
+        try:
+            return _INDEX[name]
+        except KeyError:
+            raise UnknownParamError(name) from None
+
+    @staticmethod
+    def spec(name_or_index: str | int) -> ParamSpec:
+        if isinstance(name_or_index, int):
+            if not 0 <= name_or_index < len(SPECS):
+                raise UnknownParamError(name_or_index)
+            return SPECS[name_or_index]
+        return SPECS[VehicleParams.index(name_or_index)]
+
+    def get(self, name: str) -> float:
+        return self._values[self.index(name)]
+
+    def __getitem__(self, name: str) -> float:
+        return self.get(name)
+
+    # -- change --------------------------------------------------------------
+    def set(self, name: str, value: float) -> float:
+        """Set ``name`` to ``value`` (checked); returns the value now held.
+
+        Raises :class:`ParamRangeError` (value unchanged) or :class:`UnknownParamError`.
+        """
+        i = self.index(name)
+        s = SPECS[i]
+        s.check(value)
+        value = float(value)
+        gains, nominal = self.gains, self.nominal
+        try:
+            if name.startswith("DSC_") and name not in ("DSC_TEL_LOSS_T",):
+                gains = self._with_gain(name, value)
+            elif name.startswith("NOM_"):
+                field = dict(MODEL_FIELDS)[name]
+                nominal = dataclasses.replace(self.nominal, **{field: value})
+        except ParamError as exc:
+            raise ParamRangeError(f"{name} = {value:g}: {exc}") from None
+        self.gains, self.nominal = gains, nominal
+        if self._values[i] != value:
+            self._values[i] = value
+            self.version += 1
+        return value
+
+    def _with_gain(self, name: str, value: float) -> ControllerGains:
+        top = dict(GAIN_TOP)
+        if name in top:
+            return dataclasses.replace(self.gains, **{top[name]: value})
+        _, axis, suffix = name.split("_", 2)
+        attr = dict(AXES)[axis]
+        field = dict(GAIN_FIELDS)[suffix]
+        axis_gains = dataclasses.replace(getattr(self.gains, attr), **{field: value})
+        return dataclasses.replace(self.gains, **{attr: axis_gains})

@@ -1,0 +1,303 @@
+"""A synchronous MAVLink ground-station client (what :mod:`missions.api` is built on).
+
+One background thread reads the link and keeps the latest message of each
+type; another sends a GCS HEARTBEAT at 1 Hz (the vehicle's data-link check
+hears it).  Every call that waits takes a timeout and raises
+:class:`LinkTimeout` when it passes.  Commands are retried (with the
+``confirmation`` field counting up) until a COMMAND_ACK arrives.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from mavlink_bridge import mavlink, mavutil
+from mavlink_bridge.services.missions import RawItem
+
+M = mavlink
+
+
+class LinkError(RuntimeError):
+    """The link failed or was closed."""
+
+
+class LinkTimeout(LinkError, TimeoutError):
+    """Nothing (or not the awaited message) arrived in time."""
+
+
+class VehicleLink:
+    def __init__(
+        self,
+        address: str = "udpin:127.0.0.1:14550",
+        *,
+        sysid: int = 255,
+        compid: int = 190,
+        signing_key: bytes | None = None,
+        target_system: int = 1,
+        target_component: int = 1,
+    ) -> None:
+        host_port = address.replace("udpin://", "udpin:").replace("udp://", "udpin:")
+        if not host_port.startswith("udpin:127.0.0.1:"):
+            raise ValueError(f"address {address!r}: expected udpin:127.0.0.1:PORT (loopback only)")
+        self.conn = mavutil.mavlink_connection(host_port, source_system=sysid, source_component=compid)
+        if signing_key is not None:
+            self.conn.setup_signing(signing_key, sign_outgoing=True)
+        self.target = (target_system, target_component)
+        self._lock = threading.Condition()
+        self._send_lock = threading.Lock()
+        self._latest: dict[str, Any] = {}
+        self._history: deque[tuple[int, Any]] = deque(maxlen=4000)
+        self._n = 0
+        self.statustexts: deque[str] = deque(maxlen=200)
+        self._chunks: dict[int, list[str]] = {}
+        self._closed = False
+        self._error: BaseException | None = None
+        self._reader = threading.Thread(target=self._read, name="mavlink-client-reader", daemon=True)
+        self._beater = threading.Thread(target=self._beat, name="mavlink-client-heartbeat", daemon=True)
+        self._reader.start()
+        self._beater.start()
+
+    # -- threads ---------------------------------------------------------------
+    def _read(self) -> None:
+        try:
+            while not self._closed:
+                msg = self.conn.recv_match(blocking=True, timeout=0.2)
+                if msg is None:
+                    continue
+                t = msg.get_type()
+                if t == "BAD_DATA":
+                    continue
+                with self._lock:
+                    self._latest[t] = msg
+                    self._n += 1
+                    self._history.append((self._n, msg))
+                    if t == "STATUSTEXT":
+                        self._statustext(msg)
+                    self._lock.notify_all()
+        except (OSError, ValueError) as exc:  # the socket closed under us
+            if not self._closed:
+                self._error = exc
+
+    def _statustext(self, msg: Any) -> None:
+        """Collect STATUSTEXT, joining MAVLink 2 chunks (same id, 50 characters each) into one text."""
+        text = msg.text if isinstance(msg.text, str) else msg.text.decode("ascii", errors="replace")
+        chunk_id = getattr(msg, "id", 0)
+        if not chunk_id:
+            self.statustexts.append(text)
+            return
+        parts = self._chunks.setdefault(chunk_id, [])
+        parts.append(text)
+        if len(text) < 50 or len(parts) >= 256:
+            self.statustexts.append("".join(self._chunks.pop(chunk_id)))
+
+    def _beat(self) -> None:
+        while not self._closed:
+            try:
+                self.send(
+                    M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3)
+                )
+            except (OSError, LinkError):
+                return
+            for _ in range(10):
+                if self._closed:
+                    return
+                time.sleep(0.1)
+
+    def close(self) -> None:
+        self._closed = True
+        for t in (self._reader, self._beater):
+            if t.is_alive() and t is not threading.current_thread():
+                t.join(2.0)
+        self.conn.close()
+
+    # -- messages ----------------------------------------------------------------
+    def send(self, msg: mavlink.MAVLink_message) -> None:
+        if self._closed:
+            raise LinkError("link closed")
+        with self._send_lock:
+            self.conn.mav.send(msg)
+
+    def latest(self, type_: str) -> Any:
+        with self._lock:
+            return self._latest.get(type_)
+
+    def wait(
+        self,
+        types: str | Sequence[str],
+        timeout_s: float,
+        cond: Callable[[Any], bool] | None = None,
+        *,
+        fresh: bool = True,
+        since: int | None = None,
+    ) -> Any:
+        """The next message of ``types`` (satisfying ``cond``); with ``fresh=False`` the latest one counts.
+
+        ``since`` (from :meth:`mark`, taken before sending a request) also counts the
+        messages that arrived between the mark and this call.
+        """
+        names = {types} if isinstance(types, str) else set(types)
+        deadline = time.monotonic() + timeout_s
+        with self._lock:
+            if not fresh:
+                for name in names:
+                    msg = self._latest.get(name)
+                    if msg is not None and (cond is None or cond(msg)):
+                        return msg
+            checked = self._n if since is None else since
+            while True:
+                if self._error is not None:
+                    raise LinkError(f"link failed: {self._error}")
+                if self._n > checked:
+                    for n, msg in self._history:
+                        if n > checked and msg.get_type() in names and (cond is None or cond(msg)):
+                            return msg
+                    checked = self._n
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise LinkTimeout(f"no {'/'.join(sorted(names))} within {timeout_s:g} s")
+                self._lock.wait(min(left, 0.2))
+
+    def mark(self) -> int:
+        """Where the message history stands now (for :meth:`wait`'s ``since``)."""
+        with self._lock:
+            return self._n
+
+    # -- commands ------------------------------------------------------------------
+    def command(self, command: int, params: Sequence[float] = (), *, timeout_s: float = 3.0, retries: int = 3) -> int:
+        """COMMAND_LONG until its COMMAND_ACK; returns the MAV_RESULT."""
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        for attempt in range(retries + 1):
+            mark = self.mark()
+            self.send(M.MAVLink_command_long_message(*self.target, command, attempt, *p))
+            try:
+                ack = self.wait("COMMAND_ACK", timeout_s, lambda a: a.command == command, since=mark)
+            except LinkTimeout:
+                continue
+            return int(ack.result)
+        raise LinkTimeout(f"no COMMAND_ACK for command {command} after {retries + 1} tries")
+
+    def command_int(
+        self, command: int, frame: int, params: Sequence[float], x: int, y: int, z: float, *, timeout_s: float = 3.0
+    ) -> int:
+        p = [float(v) for v in params] + [0.0] * (4 - len(params))
+        for _ in range(4):
+            mark = self.mark()
+            self.send(M.MAVLink_command_int_message(*self.target, frame, command, 0, 0, *p, x, y, z))
+            try:
+                return int(self.wait("COMMAND_ACK", timeout_s, lambda a: a.command == command, since=mark).result)
+            except LinkTimeout:
+                continue
+        raise LinkTimeout(f"no COMMAND_ACK for command {command}")
+
+    # -- parameters ----------------------------------------------------------------
+    def get_param(self, name: str, timeout_s: float = 3.0) -> float:
+        for _ in range(3):
+            mark = self.mark()
+            self.send(M.MAVLink_param_request_read_message(*self.target, name.encode("ascii"), -1))
+            try:
+                msg = self.wait("PARAM_VALUE", timeout_s, lambda m: m.param_id == name, since=mark)
+                return float(msg.param_value)
+            except LinkTimeout:
+                continue
+        raise LinkTimeout(f"no PARAM_VALUE for {name}")
+
+    def set_param(self, name: str, value: float, timeout_s: float = 3.0) -> float:
+        """PARAM_SET; returns the value the vehicle now holds (unchanged when it refused)."""
+        for _ in range(3):
+            mark = self.mark()
+            self.send(M.MAVLink_param_set_message(*self.target, name.encode("ascii"), value, M.MAV_PARAM_TYPE_REAL32))
+            try:
+                msg = self.wait("PARAM_VALUE", timeout_s, lambda m: m.param_id == name, since=mark)
+                return float(msg.param_value)
+            except LinkTimeout:
+                continue
+        raise LinkTimeout(f"no PARAM_VALUE for {name}")
+
+    # -- missions ------------------------------------------------------------------
+    def upload_mission(self, items: Sequence[RawItem], timeout_s: float = 3.0) -> int:
+        """The mission protocol's upload; returns the MAV_MISSION_RESULT of the final MISSION_ACK."""
+        mark = self.mark()
+        self.send(M.MAVLink_mission_count_message(*self.target, len(items), M.MAV_MISSION_TYPE_MISSION))
+        while True:
+            msg = self.wait(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], timeout_s, since=mark)
+            mark = self.mark()
+            if msg.get_type() == "MISSION_ACK":
+                return int(msg.type)
+            if not 0 <= msg.seq < len(items):
+                return M.MAV_MISSION_INVALID_SEQUENCE
+            r = items[msg.seq]
+            self.send(
+                M.MAVLink_mission_item_int_message(
+                    *self.target, msg.seq, r.frame, r.command, r.current, r.autocontinue,
+                    r.param1, r.param2, r.param3, r.param4, r.x, r.y, r.z, M.MAV_MISSION_TYPE_MISSION,
+                )
+            )  # fmt: skip
+
+    def download_mission(self, timeout_s: float = 3.0) -> list[RawItem]:
+        mark = self.mark()
+        self.send(M.MAVLink_mission_request_list_message(*self.target, M.MAV_MISSION_TYPE_MISSION))
+        count = self.wait("MISSION_COUNT", timeout_s, since=mark).count
+        out = []
+        for seq in range(count):
+            mark = self.mark()
+            self.send(M.MAVLink_mission_request_int_message(*self.target, seq, M.MAV_MISSION_TYPE_MISSION))
+            m = self.wait("MISSION_ITEM_INT", timeout_s, lambda x, s=seq: x.seq == s, since=mark)
+            out.append(
+                RawItem(
+                    m.seq,
+                    m.frame,
+                    m.command,
+                    m.current,
+                    m.autocontinue,
+                    m.param1,
+                    m.param2,
+                    m.param3,
+                    m.param4,
+                    m.x,
+                    m.y,
+                    m.z,
+                )  # fmt: skip
+            )
+        self.send(M.MAVLink_mission_ack_message(*self.target, M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_TYPE_MISSION))
+        return out
+
+    # -- offboard ------------------------------------------------------------------
+    def position_target(
+        self,
+        time_boot_ms: int,
+        pos: Sequence[float],
+        vel: Sequence[float] = (math.nan,) * 3,
+        acc: Sequence[float] = (math.nan,) * 3,
+        yaw: float = math.nan,
+        yaw_rate: float = math.nan,
+    ) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED; NaN fields are flagged ignored in the type mask."""
+        bits = (
+            M.POSITION_TARGET_TYPEMASK_X_IGNORE,
+            M.POSITION_TARGET_TYPEMASK_Y_IGNORE,
+            M.POSITION_TARGET_TYPEMASK_Z_IGNORE,
+            M.POSITION_TARGET_TYPEMASK_VX_IGNORE,
+            M.POSITION_TARGET_TYPEMASK_VY_IGNORE,
+            M.POSITION_TARGET_TYPEMASK_VZ_IGNORE,
+            M.POSITION_TARGET_TYPEMASK_AX_IGNORE,
+            M.POSITION_TARGET_TYPEMASK_AY_IGNORE,
+            M.POSITION_TARGET_TYPEMASK_AZ_IGNORE,
+            M.POSITION_TARGET_TYPEMASK_YAW_IGNORE,
+            M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
+        )
+        values = [*pos, *vel, *acc, yaw, yaw_rate]
+        mask = 0
+        for bit, value in zip(bits, values):
+            if not math.isfinite(value):
+                mask |= bit
+        v = [x if math.isfinite(x) else 0.0 for x in values]
+        self.send(
+            M.MAVLink_set_position_target_local_ned_message(
+                time_boot_ms & 0xFFFFFFFF, *self.target, M.MAV_FRAME_LOCAL_NED, mask, *v
+            )
+        )

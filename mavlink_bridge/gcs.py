@@ -1,0 +1,517 @@
+"""The vehicle as ground stations and APIs see it: PX4 SITL's two MAVLink links.
+
+As PX4 SITL does, :class:`GcsEndpoint` binds two UDP sockets on 127.0.0.1 and
+sends to the ground-station port (14550) and to the API port (14540 +
+instance, where MAVSDK listens), and answers whoever talks to it on either.
+It reads no clock: the caller passes ``now_s`` (sim time in lockstep, wall
+time in real time) to :meth:`on_readable` and :meth:`tick`.  The autopilot
+loop selects on :meth:`sockets`, calls :meth:`on_readable` for each readable
+one and :meth:`tick` after each control step (or at least at 50 Hz).
+
+Identity: HEARTBEAT with MAV_TYPE_QUADROTOR and MAV_AUTOPILOT_PX4, PX4 custom
+modes (:mod:`mavlink_bridge.px4`).  Services: :mod:`mavlink_bridge.services`.
+
+Optional MAVLink 2 signing (``signing_key``, 32 bytes, e.g. from
+:func:`load_signing_key`): outgoing messages are signed, incoming ones that
+are unsigned or badly signed are dropped and counted; telemetry keeps
+flowing.  Signing timestamps need a wall clock, which the caller passes as
+``signing_clock`` (e.g. ``time.time``).  Malformed datagrams are counted and
+dropped; nothing a peer sends can raise out of :meth:`on_readable`.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from autopilot.geo import GeoOrigin
+from autopilot.vehicle import (
+    CommandResult,
+    CurrentItem,
+    HomeChanged,
+    ItemReached,
+    StatusText,
+    Vehicle,
+)
+from dscquad.types import VehicleState
+from mavlink_bridge import mavlink
+from mavlink_bridge.px4 import decode_custom_mode
+from mavlink_bridge.services import telemetry
+from mavlink_bridge.services.commands import Command, CommandService
+from mavlink_bridge.services.missions import MissionService
+from mavlink_bridge.services.offboard import SetpointError
+from mavlink_bridge.services.offboard import decode as decode_setpoint
+from mavlink_bridge.services.params import ParamService
+
+M = mavlink
+GCS_LOCAL_PORT = 18570
+API_LOCAL_PORT = 14580
+SIGNING_EPOCH_S = 1420070400.0  # 2015-01-01, the MAVLink 2 signing epoch
+MAX_PEERS = 8
+PEER_EXPIRY_S = 30.0
+MAX_DATAGRAMS_PER_CALL = 256
+
+
+class SigningKeyError(ValueError):
+    """A signing key file is missing or not a key."""
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """A 32-byte key from a file holding 64 hex digits (or 32 raw bytes)."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise SigningKeyError(f"{p}: cannot read signing key: {exc}") from None
+    text = data.strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text.decode("ascii"))
+        except (UnicodeDecodeError, ValueError):
+            pass
+    if len(data) == 32:
+        return data
+    raise SigningKeyError(f"{p}: expected 64 hexadecimal digits or 32 raw bytes, got {len(data)} bytes")
+
+
+@dataclass
+class EndpointStats:
+    datagrams: int = 0
+    received: int = 0
+    sent: int = 0
+    send_errors: int = 0
+    malformed: int = 0
+    unsigned_rejected: int = 0
+    bad_signature_rejected: int = 0
+    not_for_us: int = 0
+    commands: int = 0
+    unsupported_commands: int = 0
+    setpoints: int = 0
+    setpoints_dropped: int = 0
+    unknown_params: int = 0
+    params_refused: int = 0
+    last_error: str = ""
+    by_type: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass
+class Peer:
+    addr: tuple[str, int]
+    sysid: int = 0
+    compid: int = 0
+    heard_s: float = 0.0
+
+    @property
+    def key(self) -> tuple[tuple[str, int], int, int]:
+        return (self.addr, self.sysid, self.compid)
+
+
+class Link:
+    """One UDP socket, its default destination, the peers heard on it and its stream table."""
+
+    def __init__(
+        self,
+        name: str,
+        sock: socket.socket,
+        default: tuple[str, int],
+        mav: mavlink.MAVLink,
+        rates_column: int,
+        stats: EndpointStats,
+    ) -> None:
+        self.name = name
+        self.sock = sock
+        self.default = default
+        self.mav = mav
+        self.stats = stats
+        self.peers: dict[tuple[str, int], Peer] = {}
+        self._column = rates_column
+        self.intervals: dict[int, float | None] = {}
+        self.next_due: dict[int, float] = {}
+        for msg_id in telemetry.DEFAULT_RATES_HZ:
+            self.reset_interval(msg_id)
+
+    # -- streams -------------------------------------------------------------
+    def interval_s(self, msg_id: int) -> float | None:
+        return self.intervals.get(msg_id)
+
+    def set_interval(self, msg_id: int, interval_s: float | None) -> None:
+        self.intervals[msg_id] = interval_s
+        self.next_due.pop(msg_id, None)
+
+    def reset_interval(self, msg_id: int) -> None:
+        rate = telemetry.DEFAULT_RATES_HZ.get(msg_id, (0.0, 0.0))[self._column]
+        self.set_interval(msg_id, 1.0 / rate if rate > 0.0 else None)
+
+    def due(self, now_s: float) -> list[int]:
+        out = []
+        for msg_id, interval in self.intervals.items():
+            if interval is None:
+                continue
+            nxt = self.next_due.get(msg_id)
+            if nxt is None or now_s >= nxt:
+                out.append(msg_id)
+                # Keep the phase; if far behind (a pause), restart from now.
+                base = now_s if nxt is None or now_s - nxt > interval else nxt
+                self.next_due[msg_id] = base + interval
+        return out
+
+    # -- peers ---------------------------------------------------------------
+    def heard(self, addr: tuple[str, int], sysid: int, compid: int, now_s: float) -> Peer:
+        peer = self.peers.get(addr)
+        if peer is None:
+            if len(self.peers) >= MAX_PEERS:
+                oldest = min(self.peers.values(), key=lambda p: p.heard_s)
+                del self.peers[oldest.addr]
+            peer = Peer(addr)
+            self.peers[addr] = peer
+        peer.sysid, peer.compid, peer.heard_s = sysid, compid, now_s
+        return peer
+
+    def expire(self, now_s: float) -> None:
+        for addr in [a for a, p in self.peers.items() if now_s - p.heard_s > PEER_EXPIRY_S]:
+            del self.peers[addr]
+
+    def destinations(self) -> list[tuple[str, int]]:
+        out = [self.default]
+        out.extend(a for a in self.peers if a != self.default)
+        return out
+
+    # -- sending -------------------------------------------------------------
+    def pack(self, msg: mavlink.MAVLink_message) -> bytes:
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return bytes(buf)
+
+    def send(self, msg: mavlink.MAVLink_message, peer: Peer | None = None) -> None:
+        """To ``peer``, or to everyone on this link."""
+        buf = self.pack(msg)
+        for addr in [peer.addr] if peer is not None else self.destinations():
+            self.send_raw(buf, addr)
+
+    def send_raw(self, buf: bytes, addr: tuple[str, int]) -> None:
+        try:
+            self.sock.sendto(buf, addr)
+            self.stats.sent += 1
+        except OSError:
+            # Nobody listening (ECONNREFUSED on loopback) or a full buffer: drop, count.
+            self.stats.send_errors += 1
+
+
+class GcsEndpoint:
+    """MAVLink for ground stations (14550) and APIs (14540), around a :class:`Vehicle`."""
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        *,
+        bind_host: str = "127.0.0.1",
+        gcs_port: int = 14550,
+        api_port: int = 14540,
+        instance: int = 0,
+        sysid: int = 1,
+        compid: int = 1,
+        signing_key: bytes | None = None,
+        signing_clock: Callable[[], float] | None = None,
+        origin: GeoOrigin | None = None,
+        gcs_local_port: int | None = None,
+        api_local_port: int | None = None,
+    ) -> None:
+        if bind_host != "127.0.0.1":
+            raise ValueError(f"bind_host = {bind_host!r}: this endpoint binds 127.0.0.1 only")
+        if not 0 <= instance < 100:
+            raise ValueError(f"instance = {instance!r}: expected 0..99")
+        if not 1 <= sysid <= 255:
+            raise ValueError(f"sysid = {sysid!r}: expected 1..255")
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise ValueError(f"signing_key: expected 32 bytes, got {len(signing_key)}")
+            if signing_clock is None:
+                raise ValueError("signing_key needs signing_clock (a wall clock such as time.time) for timestamps")
+        self.vehicle = vehicle
+        self.sysid, self.compid = sysid, compid
+        self.instance = instance
+        self.origin = origin if origin is not None else GeoOrigin()
+        self.stats = EndpointStats()
+        self._signing_key = signing_key
+        self._signing_clock = signing_clock
+        self._closed = False
+        self.links: list[Link] = []
+        specs = (
+            ("gcs", GCS_LOCAL_PORT + instance if gcs_local_port is None else gcs_local_port, gcs_port, 0),
+            ("api", API_LOCAL_PORT + instance if api_local_port is None else api_local_port, api_port + instance, 1),
+        )
+        try:
+            for link_id, (name, local, remote, column) in enumerate(specs):
+                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                try:
+                    sock.setblocking(False)
+                    sock.bind((bind_host, local))
+                except OSError:
+                    sock.close()
+                    raise
+                mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+                if signing_key is not None:
+                    mav.signing.secret_key = signing_key
+                    mav.signing.sign_outgoing = True
+                    mav.signing.link_id = link_id
+                    mav.signing.allow_unsigned_callback = _refuse_unsigned
+                self.links.append(Link(name, sock, ("127.0.0.1", remote), mav, column, self.stats))
+        except OSError:
+            self.close()
+            raise
+        self.commands = CommandService(self)
+        self.params = ParamService(self)
+        self.missions = MissionService(self)
+        self._last_gcs_heartbeat_s: float | None = None
+        self._last_state_us: int | None = None
+        self._last_state_change_s: float | None = None
+        self._announced: tuple[bool, object] | None = None
+        self._statustext_id = 0
+        self._pending: list[mavlink.MAVLink_message] = []
+
+    # -- the loop's interface -------------------------------------------------
+    def sockets(self) -> list[socket.socket]:
+        return [link.sock for link in self.links]
+
+    def addresses(self) -> dict[str, tuple[str, int]]:
+        """Where each link is bound (name -> (host, port))."""
+        return {link.name: link.sock.getsockname() for link in self.links}
+
+    def on_readable(self, sock: socket.socket, now_s: float) -> None:
+        """Read every datagram waiting on ``sock`` and serve it."""
+        link = next((lk for lk in self.links if lk.sock is sock), None)
+        if link is None or self._closed:
+            return
+        self._update_signing_time(link)
+        for _ in range(MAX_DATAGRAMS_PER_CALL):
+            try:
+                data, addr = sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                # ICMP port unreachable from an earlier send surfaces here on Linux: harmless.
+                continue
+            self.stats.datagrams += 1
+            self._datagram(link, data, addr, now_s)
+
+    def tick(self, now_s: float, measured: VehicleState | None) -> None:
+        """Send what is due, forward the vehicle's events, run the protocol timeouts."""
+        if self._closed:
+            return
+        v = self.vehicle
+        state = measured if measured is not None else v.last_state
+        self._watch_links(now_s)
+        for link in self.links:
+            self._update_signing_time(link)
+            link.expire(now_s)
+        self._forward_events(now_s)
+        announce = (v.armed, v.mode)
+        extra_heartbeat = announce != self._announced
+        self._announced = announce
+        for link in self.links:
+            due = link.due(now_s)
+            if extra_heartbeat and M.MAVLINK_MSG_ID_HEARTBEAT not in due:
+                due.insert(0, M.MAVLINK_MSG_ID_HEARTBEAT)
+            for msg_id in due:
+                msg = telemetry.build(self, msg_id, state, now_s)
+                if msg is not None:
+                    link.send(msg)
+        self.missions.tick(now_s)
+
+    def close(self) -> None:
+        self._closed = True
+        for link in self.links:
+            link.sock.close()
+
+    def __enter__(self) -> GcsEndpoint:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- outgoing helpers -------------------------------------------------------
+    def broadcast(self, msg: mavlink.MAVLink_message) -> None:
+        for link in self.links:
+            link.send(msg)
+
+    def statustext(self, severity: int, text: str) -> None:
+        """STATUSTEXT on every link, in 50-character chunks when longer."""
+        data = text.encode("ascii", errors="replace")
+        if len(data) <= 50:
+            self.broadcast(M.MAVLink_statustext_message(severity, data, 0, 0))
+            return
+        self._statustext_id = self._statustext_id % 65535 + 1
+        chunks = [data[i : i + 50] for i in range(0, len(data), 50)]
+        if len(chunks[-1]) == 50:
+            chunks.append(b"")
+        for k, chunk in enumerate(chunks[:256]):
+            self.broadcast(M.MAVLink_statustext_message(severity, chunk, self._statustext_id, k))
+
+    def statustext_result(self, result: CommandResult) -> None:
+        if result.reason:
+            self.statustext(M.MAV_SEVERITY_WARNING if not result.ok else M.MAV_SEVERITY_INFO, result.reason)
+
+    # -- incoming -----------------------------------------------------------------
+    def _datagram(self, link: Link, data: bytes, addr: tuple[str, int], now_s: float) -> None:
+        parser = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
+        parser.robust_parsing = True
+        parser.signing = link.mav.signing  # shared stream timestamps when signing
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except (mavlink.MAVError, struct.error, ValueError, IndexError, TypeError, UnicodeDecodeError):
+            self.stats.malformed += 1
+            return
+        if parser.buf_len() > 0:
+            self.stats.malformed += 1  # a truncated packet at the end
+        for msg in msgs:
+            if isinstance(msg, mavlink.MAVLink_bad_data):
+                self._bad(msg)
+                continue
+            if isinstance(msg, mavlink.MAVLink_unknown):
+                self.stats.received += 1
+                continue
+            self.stats.received += 1
+            t = msg.get_type()
+            self.stats.by_type[t] = self.stats.by_type.get(t, 0) + 1
+            peer = link.heard(addr, msg.get_srcSystem(), msg.get_srcComponent(), now_s)
+            try:
+                self._dispatch(link, peer, msg, now_s)
+            except (ValueError, TypeError, AttributeError, OverflowError, struct.error, mavlink.MAVError) as exc:
+                # A message whose fields make no sense (NaN where an int goes...): drop, count, tell.
+                self.stats.malformed += 1
+                self.stats.last_error = f"{t}: {type(exc).__name__}: {exc}"
+                self.statustext(M.MAV_SEVERITY_WARNING, f"Dropped {t}: {type(exc).__name__}")
+
+    def _bad(self, msg: mavlink.MAVLink_bad_data) -> None:
+        if "signature" in str(msg.reason).lower():
+            data = bytes(msg.data)
+            signed = len(data) > 2 and data[0] == 0xFD and data[2] & 0x01
+            if signed:
+                self.stats.bad_signature_rejected += 1
+            else:
+                self.stats.unsigned_rejected += 1
+            return
+        self.stats.malformed += 1
+
+    def _for_us(self, msg: mavlink.MAVLink_message) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        return ts in (0, self.sysid) and tc in (0, self.compid)
+
+    def _dispatch(self, link: Link, peer: Peer, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        t = msg.get_type()
+        if t == "HEARTBEAT":
+            if msg.type == M.MAV_TYPE_GCS or peer.compid in (M.MAV_COMP_ID_MISSIONPLANNER, 190):
+                self._last_gcs_heartbeat_s = now_s
+                self.vehicle.datalink_regained()
+            return
+        if not self._for_us(msg):
+            self.stats.not_for_us += 1
+            return
+        if t in ("COMMAND_LONG", "COMMAND_INT"):
+            self.commands.handle(link, peer, msg, now_s)
+        elif t.startswith("PARAM_"):
+            self.params.handle(link, peer, msg)
+        elif t.startswith("MISSION_"):
+            self.missions.handle(link, peer, msg, now_s)
+        elif t in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
+            try:
+                sp = decode_setpoint(self, msg)
+            except SetpointError:
+                self.stats.setpoints_dropped += 1
+                return
+            self.stats.setpoints += 1
+            self.vehicle.offboard_setpoint(sp)
+        elif t == "SET_MODE":
+            result = self.commands.execute(link, peer, _set_mode_command(msg), now_s)
+            if not result.ok:
+                self.statustext_result(result)
+        elif t == "FILE_TRANSFER_PROTOCOL":
+            reply = ftp_refusal(msg, peer)
+            if reply is not None:
+                link.send(reply, peer)
+        elif t == "PING":
+            if msg.target_system == 0:  # a ping request: answer it (the ping protocol)
+                link.send(M.MAVLink_ping_message(msg.time_usec, msg.seq, peer.sysid, peer.compid), peer)
+        elif t == "TIMESYNC":
+            if msg.tc1 == 0:
+                link.send(M.MAVLink_timesync_message(int(now_s * 1e9), msg.ts1, peer.sysid, peer.compid), peer)
+
+    # -- links and events ------------------------------------------------------------
+    def _watch_links(self, now_s: float) -> None:
+        v = self.vehicle
+        if v.last_state is not None:
+            if v.last_state.time_us != self._last_state_us:
+                self._last_state_us = v.last_state.time_us
+                self._last_state_change_s = now_s
+            elif self._last_state_change_s is not None:
+                if now_s - self._last_state_change_s > v.params["DSC_TEL_LOSS_T"]:
+                    v.telemetry_lost()
+        if self._last_gcs_heartbeat_s is not None:
+            if now_s - self._last_gcs_heartbeat_s > v.params["COM_DL_LOSS_T"]:
+                v.datalink_lost()
+
+    def _forward_events(self, now_s: float) -> None:
+        for event in self.vehicle.drain_events():
+            if isinstance(event, StatusText):
+                self.statustext(int(event.severity), event.text)
+            elif isinstance(event, ItemReached):
+                self.broadcast(M.MAVLink_mission_item_reached_message(event.seq))
+            elif isinstance(event, CurrentItem):
+                msg = telemetry.build(self, M.MAVLINK_MSG_ID_MISSION_CURRENT, None, now_s)
+                if msg is not None:
+                    self.broadcast(msg)
+            elif isinstance(event, HomeChanged):
+                msg = telemetry.build(self, M.MAVLINK_MSG_ID_HOME_POSITION, None, now_s)
+                if msg is not None:
+                    self.broadcast(msg)
+
+    def _update_signing_time(self, link: Link) -> None:
+        if self._signing_clock is None:
+            return
+        wall = int((self._signing_clock() - SIGNING_EPOCH_S) * 1e5)
+        if wall > link.mav.signing.timestamp:
+            link.mav.signing.timestamp = wall
+
+
+FTP_ACK, FTP_NAK = 128, 129
+FTP_ERR_UNKNOWN_COMMAND, FTP_ERR_FILE_NOT_FOUND = 7, 10
+
+
+def ftp_refusal(msg: mavlink.MAVLink_message, peer: Peer) -> mavlink.MAVLink_message | None:
+    """This vehicle has no files: answer MAVLink FTP at once (ACK session resets, NAK the rest).
+
+    Without an answer clients wait for a time-out before falling back (MAVProxy's
+    parameter download tries ``@PARAM/param.pck`` over FTP first).
+    """
+    payload = bytes(msg.payload)
+    if len(payload) < 12:
+        return None
+    seq, session, opcode = struct.unpack_from("<HBB", payload, 0)
+    if opcode >= FTP_ACK:
+        return None  # a reply, not a request
+    out = bytearray(251)
+    if opcode in (1, 2):  # TerminateSession, ResetSessions
+        struct.pack_into("<HBBBBBB", out, 0, (seq + 1) & 0xFFFF, session, FTP_ACK, 0, opcode, 0, 0)
+    else:
+        err = FTP_ERR_FILE_NOT_FOUND if opcode in (3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15) else 0
+        err = err or FTP_ERR_UNKNOWN_COMMAND
+        struct.pack_into("<HBBBBBB", out, 0, (seq + 1) & 0xFFFF, session, FTP_NAK, 1, opcode, 0, 0)
+        out[12] = err
+    return M.MAVLink_file_transfer_protocol_message(0, peer.sysid, peer.compid, list(out))
+
+
+def _refuse_unsigned(mav: mavlink.MAVLink, msg_id: int) -> bool:
+    """With signing on, only RADIO_STATUS may come unsigned (the MAVLink signing guide)."""
+    return msg_id == M.MAVLINK_MSG_ID_RADIO_STATUS
+
+
+def _set_mode_command(msg: mavlink.MAVLink_message) -> Command:
+    """The legacy SET_MODE message as the equivalent MAV_CMD_DO_SET_MODE."""
+    main, sub = decode_custom_mode(msg.custom_mode)
+    return Command(M.MAV_CMD_DO_SET_MODE, float(msg.base_mode), float(main), float(sub), 0.0,
+                   math.nan, math.nan, math.nan, M.MAV_FRAME_GLOBAL, False)  # fmt: skip

@@ -1,0 +1,296 @@
+"""The command protocol: every COMMAND_LONG and COMMAND_INT gets one COMMAND_ACK.
+
+Supported (PX4 semantics):
+
+=============================== ==============================================
+command                         what it does
+=============================== ==============================================
+COMPONENT_ARM_DISARM (400)      p1 1 arm / 0 disarm; p2 21196 forces
+NAV_TAKEOFF (22)                p7 altitude AMSL, NaN: MIS_TAKEOFF_ALT; p4 yaw
+NAV_LAND (21)                   land here, or at p5/p6; p4 yaw
+NAV_RETURN_TO_LAUNCH (20)       Return mode
+NAV_LOITER_UNLIM (17)           hold here, or at p5/p6/p7
+DO_SET_MODE (176)               p1 with CUSTOM_MODE_ENABLED, p2 main, p3 sub
+DO_REPOSITION (192)             p1 speed, p2 flags, p4 yaw rad, p5-p7 where
+DO_CHANGE_SPEED (178)           p1 kind 0-3, p2 speed (-1 keep, -2 default)
+DO_SET_HOME (179)               p1 1: here, else p5-p7
+MISSION_START (300)             Mission mode from item p1
+DO_SET_MISSION_CURRENT (224)    p1 item
+DO_PAUSE_CONTINUE (193)         p1 0 pause (Hold), 1 continue
+DO_FLIGHTTERMINATION (185)      p1 1: stop the motors
+SET_MESSAGE_INTERVAL (511)      p1 message id, p2 interval us (-1 off, 0 default)
+GET_MESSAGE_INTERVAL (510)      answers MESSAGE_INTERVAL
+REQUEST_MESSAGE (512)           p1 message id: sends it once
+REQUEST_AUTOPILOT_CAPABILITIES  AUTOPILOT_VERSION
+GET_HOME_POSITION (410)         HOME_POSITION
+=============================== ==============================================
+
+Anything else: MAV_RESULT_UNSUPPORTED.  Arguments out of their domain:
+MAV_RESULT_DENIED.  A refusal by the vehicle: MAV_RESULT_DENIED (or
+TEMPORARILY_REJECTED) with its reason in a STATUSTEXT.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from autopilot.mission import SpeedKind
+from autopilot.vehicle import ACCEPTED, CommandResult, FlightMode, Result, denied
+from mavlink_bridge import mavlink
+from mavlink_bridge.px4 import ModeError, mode_from_px4
+from mavlink_bridge.services import telemetry
+
+if TYPE_CHECKING:
+    from mavlink_bridge.gcs import GcsEndpoint, Link, Peer
+
+M = mavlink
+FORCE_MAGIC = 21196.0
+INT32_MAX = 2**31 - 1
+
+RESULTS = {
+    Result.ACCEPTED: M.MAV_RESULT_ACCEPTED,
+    Result.TEMPORARILY_REJECTED: M.MAV_RESULT_TEMPORARILY_REJECTED,
+    Result.DENIED: M.MAV_RESULT_DENIED,
+    Result.UNSUPPORTED: M.MAV_RESULT_UNSUPPORTED,
+    Result.FAILED: M.MAV_RESULT_FAILED,
+}
+
+
+@dataclass(frozen=True)
+class Command:
+    """COMMAND_LONG or COMMAND_INT, normalised: positions as lat/lon degrees + frame."""
+
+    command: int
+    p1: float
+    p2: float
+    p3: float
+    p4: float
+    lat: float
+    lon: float
+    alt: float
+    frame: int
+    is_int: bool
+
+
+def from_message(msg: mavlink.MAVLink_message) -> Command:
+    if msg.get_type() == "COMMAND_INT":
+        frame = msg.frame
+        if frame == M.MAV_FRAME_LOCAL_NED:
+            lat = msg.x * 1e-4 if msg.x != INT32_MAX else math.nan
+            lon = msg.y * 1e-4 if msg.y != INT32_MAX else math.nan
+        else:
+            lat = msg.x * 1e-7 if msg.x != INT32_MAX else math.nan
+            lon = msg.y * 1e-7 if msg.y != INT32_MAX else math.nan
+        return Command(msg.command, msg.param1, msg.param2, msg.param3, msg.param4, lat, lon, msg.z, frame, True)
+    return Command(
+        msg.command, msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7,
+        M.MAV_FRAME_GLOBAL, False,
+    )  # fmt: skip
+
+
+class BadArgument(ValueError):
+    """An argument out of its domain: answered with MAV_RESULT_DENIED."""
+
+
+def _finite(x: float) -> bool:
+    return x == x and not math.isinf(x)
+
+
+class CommandService:
+    def __init__(self, ep: GcsEndpoint) -> None:
+        self.ep = ep
+        self._deferred: list[mavlink.MAVLink_message] = []
+        self._deferring = False
+
+    def handle(self, link: Link, peer: Peer, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        cmd = from_message(msg)
+        self.ep.stats.commands += 1
+        self._deferred: list[mavlink.MAVLink_message] = []
+        self._deferring = True
+        try:
+            result = self.execute(link, peer, cmd, now_s)
+        except BadArgument as exc:
+            result = denied(str(exc))
+        finally:
+            self._deferring = False
+        link.send(
+            M.MAVLink_command_ack_message(cmd.command, RESULTS[result.result], 0, 0, peer.sysid, peer.compid), peer
+        )
+        if result.result is Result.UNSUPPORTED:
+            self.ep.stats.unsupported_commands += 1
+        elif not result.ok and result.reason:
+            self.ep.statustext_result(result)
+        for reply in self._deferred:  # the protocol: COMMAND_ACK first, then the requested message
+            link.send(reply, peer)
+        self._deferred = []
+
+    def _reply(self, link: Link, peer: Peer, msg: mavlink.MAVLink_message) -> None:
+        if self._deferring:
+            self._deferred.append(msg)
+        else:
+            link.send(msg, peer)
+
+    # -- helpers -------------------------------------------------------------
+    def _where(self, cmd: Command) -> tuple[float, float, float]:
+        """(north, east, down) of the command's position, NaN where not given."""
+        v, o = self.ep.vehicle, self.ep.origin
+        home_d = v.home.down_m if v.home is not None else 0.0
+        lat, lon, alt = cmd.lat, cmd.lon, cmd.alt
+        if cmd.frame == M.MAV_FRAME_LOCAL_NED:
+            return (lat, lon, alt if _finite(alt) else math.nan)
+        if cmd.frame not in (
+            M.MAV_FRAME_GLOBAL,
+            M.MAV_FRAME_GLOBAL_INT,
+            M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        ):
+            raise BadArgument(f"frame {cmd.frame} is not supported")
+        if _finite(lat) and _finite(lon) and not (lat == 0.0 and lon == 0.0):  # 0, 0: not given
+            if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+                raise BadArgument(f"latitude/longitude {lat}, {lon} out of range")
+            n, e = o.to_local(lat, lon)
+            if max(abs(n), abs(e)) > 20000.0:
+                raise BadArgument("position more than 20 km from home")
+        else:
+            n = e = math.nan
+        if _finite(alt):
+            relative = cmd.frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+            d = home_d - alt if relative else o.alt_amsl_m - alt
+        else:
+            d = math.nan
+        return n, e, d
+
+    def execute(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
+        v = self.ep.vehicle
+        c = cmd.command
+        if c == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            if cmd.p1 not in (0.0, 1.0):
+                raise BadArgument(f"Arm/disarm: param1 = {cmd.p1}: expected 0 or 1")
+            force = cmd.p2 == FORCE_MAGIC
+            return v.arm(force) if cmd.p1 == 1.0 else v.disarm(force)
+        if c == M.MAV_CMD_NAV_TAKEOFF:
+            _, _, d = self._where(cmd)
+            yaw = math.radians(cmd.p4) if _finite(cmd.p4) else math.nan
+            return v.takeoff(d, yaw)
+        if c == M.MAV_CMD_NAV_LAND:
+            n, e, _ = self._where(cmd)
+            yaw = math.radians(cmd.p4) if _finite(cmd.p4) else math.nan
+            return v.land(n, e, yaw)
+        if c == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return v.return_to_launch()
+        if c == M.MAV_CMD_NAV_LOITER_UNLIM:
+            n, e, d = self._where(cmd)
+            if any(_finite(x) for x in (n, e, d)) and v.armed and not v.landed:
+                return v.reposition(n, e, d)
+            return v.set_mode(FlightMode.HOLD)
+        if c == M.MAV_CMD_DO_SET_MODE:
+            base = int(cmd.p1) if _finite(cmd.p1) else 0
+            if not base & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                raise BadArgument(
+                    "Mode change: only PX4 custom modes (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) are supported"
+                )
+            main = int(cmd.p2) if _finite(cmd.p2) else 0
+            sub = int(cmd.p3) if _finite(cmd.p3) else 0
+            try:
+                mode = mode_from_px4(main, sub)
+            except ModeError as exc:
+                raise BadArgument(f"Mode change denied: {exc}") from None
+            return v.set_mode(mode)
+        if c == M.MAV_CMD_DO_REPOSITION:
+            n, e, d = self._where(cmd)
+            flags = int(cmd.p2) if _finite(cmd.p2) else 0
+            if v.mode is not FlightMode.HOLD and not flags & M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
+                return denied("Reposition denied: not in Hold and MAV_DO_REPOSITION_FLAGS_CHANGE_MODE not set")
+            speed = cmd.p1 if _finite(cmd.p1) else -1.0
+            yaw = cmd.p4 if _finite(cmd.p4) else math.nan
+            return v.reposition(n, e, d, yaw, speed)
+        if c == M.MAV_CMD_DO_CHANGE_SPEED:
+            kind = int(cmd.p1) if _finite(cmd.p1) else -1
+            if kind not in (0, 1, 2, 3):
+                raise BadArgument(f"Change speed: speed type {cmd.p1}: expected 0..3")
+            speed = cmd.p2
+            if not (_finite(speed) and (speed > 0.0 or speed in (-1.0, -2.0))):
+                raise BadArgument(f"Change speed: speed {speed}: expected > 0, -1 or -2")
+            return v.change_speed(SpeedKind(kind), speed)
+        if c == M.MAV_CMD_DO_SET_HOME:
+            if cmd.p1 == 1.0:
+                return v.set_home()
+            n, e, d = self._where(cmd)
+            if not all(_finite(x) for x in (n, e, d)):
+                raise BadArgument("Set home: position not given")
+            return v.set_home(n, e, d)
+        if c == M.MAV_CMD_MISSION_START:
+            first = int(cmd.p1) if _finite(cmd.p1) and cmd.p1 >= 0 else 0
+            return v.start_mission(first)
+        if c == M.MAV_CMD_DO_SET_MISSION_CURRENT:
+            if not _finite(cmd.p1) or cmd.p1 < -1:
+                raise BadArgument(f"Set mission current: item {cmd.p1}")
+            seq = v.mission_current if cmd.p1 == -1 else int(cmd.p1)
+            return v.set_mission_current(seq)
+        if c == M.MAV_CMD_DO_PAUSE_CONTINUE:
+            if cmd.p1 == 0.0:
+                return v.pause_mission()
+            if cmd.p1 == 1.0:
+                return v.continue_mission()
+            raise BadArgument(f"Pause/continue: param1 = {cmd.p1}: expected 0 or 1")
+        if c == M.MAV_CMD_DO_FLIGHTTERMINATION:
+            if cmd.p1 > 0.5:
+                return v.kill()
+            return ACCEPTED
+        if c == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._set_interval(link, cmd)
+        if c == M.MAV_CMD_GET_MESSAGE_INTERVAL:
+            msg_id = int(cmd.p1) if _finite(cmd.p1) else -1
+            if msg_id not in telemetry.STREAMABLE:
+                raise BadArgument(f"message {cmd.p1} is not streamed")
+            interval = link.interval_s(msg_id)
+            us = -1 if interval is None else round(interval * 1e6)
+            self._reply(link, peer, M.MAVLink_message_interval_message(msg_id, us))
+            return ACCEPTED
+        if c == M.MAV_CMD_REQUEST_MESSAGE:
+            msg_id = int(cmd.p1) if _finite(cmd.p1) else -1
+            return self._request_message(link, peer, msg_id, cmd, now_s)
+        if c == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._reply(link, peer, telemetry.autopilot_version(self.ep))
+            return ACCEPTED
+        if c == M.MAV_CMD_GET_HOME_POSITION:
+            return self._request_message(link, peer, M.MAVLINK_MSG_ID_HOME_POSITION, cmd, now_s)
+        return CommandResult(Result.UNSUPPORTED)
+
+    def _set_interval(self, link: Link, cmd: Command) -> CommandResult:
+        msg_id = int(cmd.p1) if _finite(cmd.p1) else -1
+        if msg_id not in telemetry.STREAMABLE:
+            raise BadArgument(f"Set message interval: message {cmd.p1} is not streamed")
+        us = cmd.p2
+        if not _finite(us) or (us < 0 and us != -1):
+            raise BadArgument(f"Set message interval: interval {us} us: expected > 0, 0 (default) or -1 (off)")
+        if us == -1:
+            link.set_interval(msg_id, None)
+        elif us == 0:
+            link.reset_interval(msg_id)
+        else:
+            link.set_interval(msg_id, max(us * 1e-6, 1.0 / telemetry.MAX_RATE_HZ))
+        return ACCEPTED
+
+    def _request_message(self, link: Link, peer: Peer, msg_id: int, cmd: Command, now_s: float) -> CommandResult:
+        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            self._reply(link, peer, telemetry.autopilot_version(self.ep))
+            return ACCEPTED
+        if msg_id == M.MAVLINK_MSG_ID_MESSAGE_INTERVAL:
+            other = int(cmd.p2) if _finite(cmd.p2) else -1
+            if other not in telemetry.STREAMABLE:
+                raise BadArgument(f"Request message interval: message {cmd.p2} is not streamed")
+            interval = link.interval_s(other)
+            self._reply(
+                link, peer, M.MAVLink_message_interval_message(other, -1 if interval is None else round(interval * 1e6))
+            )
+            return ACCEPTED
+        if msg_id not in telemetry.STREAMABLE:
+            raise BadArgument(f"Request message: message {cmd.p1:g} is not available")
+        msg = telemetry.build(self.ep, msg_id, self.ep.vehicle.last_state, now_s)
+        if msg is None:
+            return CommandResult(Result.TEMPORARILY_REJECTED, f"Request message: message {msg_id} has no data yet")
+        self._reply(link, peer, msg)
+        return ACCEPTED

@@ -1,0 +1,227 @@
+"""Telemetry streams: which messages go out, how often, and how they are filled.
+
+Each link has its own interval per message (PX4 keeps one table per MAVLink
+instance); MAV_CMD_SET_MESSAGE_INTERVAL changes the table of the link the
+command came in on.  Defaults are PX4-like: the ground-station link at ground
+station rates (tens of Hz at most), the API link a little faster.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from autopilot.vehicle import FlightMode
+from dscquad.types import VehicleState
+from mavlink_bridge import mavlink
+from mavlink_bridge.px4 import base_mode, custom_mode
+
+if TYPE_CHECKING:
+    from mavlink_bridge.gcs import GcsEndpoint
+
+M = mavlink
+
+#: Default rates in Hz: (ground-station link, API link).
+DEFAULT_RATES_HZ: dict[int, tuple[float, float]] = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: (1.0, 1.0),
+    M.MAVLINK_MSG_ID_SYS_STATUS: (2.0, 5.0),
+    M.MAVLINK_MSG_ID_ATTITUDE: (20.0, 50.0),
+    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: (10.0, 50.0),
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: (20.0, 30.0),
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: (10.0, 30.0),
+    M.MAVLINK_MSG_ID_HOME_POSITION: (0.5, 0.5),
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: (2.0, 5.0),
+    M.MAVLINK_MSG_ID_VFR_HUD: (4.0, 10.0),
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: (2.0, 5.0),
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: (1.0, 1.0),
+}
+
+#: Messages a client may ask for with REQUEST_MESSAGE or stream with SET_MESSAGE_INTERVAL.
+STREAMABLE = frozenset(DEFAULT_RATES_HZ) | {M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN}
+
+#: The highest rate a client may ask for, Hz (the control loop runs at 500 Hz).
+MAX_RATE_HZ = 100.0
+
+SENSORS = (
+    M.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | M.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | M.MAV_SYS_STATUS_SENSOR_GPS
+    | M.MAV_SYS_STATUS_AHRS
+)
+CONTROL = (
+    M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+    | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+)
+
+FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | M.FIRMWARE_VERSION_TYPE_OFFICIAL
+CAPABILITIES = (
+    M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+)
+
+
+def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """(w, x, y, z) of the Z-Y-X Euler angles (dscquad.conventions)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _i32(x: float) -> int:
+    return max(-(2**31), min(2**31 - 1, int(round(x))))
+
+
+def _i16(x: float) -> int:
+    return max(-32768, min(32767, int(round(x))))
+
+
+def build(ep: GcsEndpoint, msg_id: int, state: VehicleState | None, now_s: float) -> mavlink.MAVLink_message | None:
+    """The message ``msg_id`` as it stands now, or None when there is nothing to say yet."""
+    v = ep.vehicle
+    if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+        if v.last_state is None:
+            status = M.MAV_STATE_UNINIT
+        elif v.failsafe:
+            status = M.MAV_STATE_CRITICAL
+        elif v.armed:
+            status = M.MAV_STATE_ACTIVE
+        else:
+            status = M.MAV_STATE_STANDBY
+        return M.MAVLink_heartbeat_message(
+            M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base_mode(v.mode, v.armed), custom_mode(v.mode), status, 3
+        )
+    if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
+        healthy = v.telemetry_ok and state is not None
+        health = (SENSORS | CONTROL) if healthy else 0
+        health |= M.MAV_SYS_STATUS_GEOFENCE  # no fence: never in breach
+        if not v.prearm_failures():
+            health |= M.MAV_SYS_STATUS_PREARM_CHECK
+        enabled = SENSORS | M.MAV_SYS_STATUS_PREARM_CHECK | (CONTROL if v.armed else 0)
+        present = SENSORS | CONTROL | M.MAV_SYS_STATUS_PREARM_CHECK
+        return M.MAVLink_sys_status_message(
+            present, enabled, health, 100, 16200, -1, 100, 0, ep.stats.malformed & 0xFFFF, 0, 0, 0, 0
+        )
+    if msg_id == M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
+        o = ep.origin
+        return M.MAVLink_gps_global_origin_message(
+            _i32(o.lat_deg * 1e7), _i32(o.lon_deg * 1e7), _i32(o.alt_amsl_m * 1000), 0
+        )
+    if msg_id == M.MAVLINK_MSG_ID_MISSION_CURRENT:
+        n = len(v.mission.items)
+        if n == 0:
+            mstate = M.MISSION_STATE_NO_MISSION
+        elif v.mission_finished:
+            mstate = M.MISSION_STATE_COMPLETE
+        elif v.mode is FlightMode.MISSION and v.armed:
+            mstate = M.MISSION_STATE_ACTIVE
+        elif v.mode is FlightMode.MISSION:
+            mstate = M.MISSION_STATE_NOT_STARTED
+        else:
+            mstate = M.MISSION_STATE_PAUSED if v.mission_current > 0 else M.MISSION_STATE_NOT_STARTED
+        return M.MAVLink_mission_current_message(v.mission_current, n, mstate, 1 if v.mode is FlightMode.MISSION else 0)
+    if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
+        h = v.home
+        if h is None:
+            return None
+        lat, lon = ep.origin.to_global(h.north_m, h.east_m)
+        q = euler_to_quaternion(0.0, 0.0, h.yaw_rad)
+        return M.MAVLink_home_position_message(
+            _i32(lat * 1e7),
+            _i32(lon * 1e7),
+            _i32((ep.origin.alt_amsl_m - h.down_m) * 1000),
+            h.north_m,
+            h.east_m,
+            h.down_m,
+            q,
+            0.0,
+            0.0,
+            0.0,
+            int(now_s * 1e6),
+        )
+    if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+        return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, int(v.landed_state))
+    if state is None:
+        return None
+    t_ms = (state.time_us // 1000) & 0xFFFFFFFF
+    s = state
+    if msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
+        return M.MAVLink_attitude_message(
+            t_ms, s.roll_rad, s.pitch_rad, _wrap(s.yaw_rad), s.omega_x_rad_s, s.omega_y_rad_s, s.omega_z_rad_s
+        )
+    if msg_id == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+        q = euler_to_quaternion(s.roll_rad, s.pitch_rad, s.yaw_rad)
+        return M.MAVLink_attitude_quaternion_message(
+            t_ms, q[0], q[1], q[2], q[3], s.omega_x_rad_s, s.omega_y_rad_s, s.omega_z_rad_s, [0.0] * 4
+        )
+    if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+        return M.MAVLink_local_position_ned_message(
+            t_ms, s.north_m, s.east_m, s.down_m, s.v_north_m_s, s.v_east_m_s, s.v_down_m_s
+        )
+    home_d = v.home.down_m if v.home is not None else 0.0
+    lat, lon = ep.origin.to_global(s.north_m, s.east_m)
+    alt_amsl = ep.origin.alt_amsl_m - s.down_m
+    hdg_deg = math.degrees(s.yaw_rad) % 360.0
+    ground_speed = math.hypot(s.v_north_m_s, s.v_east_m_s)
+    if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+        return M.MAVLink_global_position_int_message(
+            t_ms,
+            _i32(lat * 1e7),
+            _i32(lon * 1e7),
+            _i32(alt_amsl * 1000),
+            _i32((home_d - s.down_m) * 1000),
+            _i16(s.v_north_m_s * 100),
+            _i16(s.v_east_m_s * 100),
+            _i16(s.v_down_m_s * 100),
+            int(round(hdg_deg * 100)) % 36000,
+        )
+    if msg_id == M.MAVLINK_MSG_ID_VFR_HUD:
+        out = v.last_output
+        m = v.params.nominal
+        u1_max = 4.0 * m.k_f_n_s2 * m.omega_max_rad_s**2
+        throttle = 0 if (out is None or not v.armed) else int(max(0.0, min(100.0, 100.0 * out.u1_n / u1_max)))
+        return M.MAVLink_vfr_hud_message(
+            ground_speed, ground_speed, int(hdg_deg) % 360, throttle, alt_amsl, -s.v_down_m_s
+        )
+    if msg_id == M.MAVLINK_MSG_ID_GPS_RAW_INT:
+        cog = int(round(math.degrees(math.atan2(s.v_east_m_s, s.v_north_m_s)) % 360.0 * 100)) % 36000
+        return M.MAVLink_gps_raw_int_message(
+            state.time_us,
+            M.GPS_FIX_TYPE_3D_FIX,
+            _i32(lat * 1e7),
+            _i32(lon * 1e7),
+            _i32(alt_amsl * 1000),
+            80,
+            120,
+            int(ground_speed * 100) & 0xFFFF,
+            cog,
+            12,
+        )
+    return None
+
+
+def autopilot_version(ep: GcsEndpoint) -> mavlink.MAVLink_message:
+    return M.MAVLink_autopilot_version_message(
+        CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x0D5C0000 + ep.sysid
+    )

@@ -1,0 +1,100 @@
+"""The Python scripting API (missions.api) and the examples/ scripts, against a live vehicle."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from vehicle_helpers import live_vehicle
+
+from dscquad.types import PositionNedYaw
+from missions.api import (
+    ChangeSpeed,
+    CommandRejected,
+    ConnectTimeout,
+    Drone,
+    Land,
+    MissionRejected,
+    ParamRejected,
+    Waypoint,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_connect_times_out_without_vehicle() -> None:
+    from vehicle_helpers import free_udp_port
+
+    with pytest.raises(ConnectTimeout):
+        Drone.connect(f"udpin:127.0.0.1:{free_udp_port()}", timeout_s=0.5)
+
+
+@pytest.mark.slow
+def test_api_flight() -> None:
+    with live_vehicle(speed=2.0) as loop:
+        with Drone.connect(f"udpin:127.0.0.1:{loop.gcs_port}") as drone:
+            drone.wait_ready(10)
+            t = drone.telemetry()
+            assert t.landed_state == "on_ground" and not t.armed and t.mode == "Hold" and t.armable
+            assert drone.get_param("MIS_TAKEOFF_ALT") == 2.5
+            with pytest.raises(ParamRejected, match="out of range"):
+                drone.set_param("DSC_X_LAM", -1.0)
+            drone.set_param("MPC_XY_CRUISE", 2.5)
+            assert loop.vehicle.params["MPC_XY_CRUISE"] == 2.5
+            drone.set_param("MPC_XY_CRUISE", 2.0)
+            with pytest.raises(CommandRejected, match="not flying"):
+                drone.goto(1.0, 1.0, 2.0)
+            drone.arm()
+            drone.takeoff(3.0)
+            assert abs(drone.telemetry().altitude_m - 3.0) < 0.3
+            drone.goto(3.0, -2.0, 3.5)
+            t = drone.telemetry()
+            assert math.dist((t.north_m, t.east_m, -t.down_m), (3.0, -2.0, 3.5)) < 0.3
+            with pytest.raises(MissionRejected):
+                drone.upload_mission([Waypoint(1e6, 0.0, -3.0)])
+            drone.follow_trajectory(lambda s: PositionNedYaw(3.0, -2.0 + min(s, 2.0), -3.5, 0.0), 3.0)
+            t = drone.telemetry()
+            assert abs(t.east_m - 0.0) < 0.4
+            drone.run_mission([Waypoint(0.0, 0.0, -3.0), ChangeSpeed(1.5), Waypoint(2.0, 2.0, -3.0), Land()])
+            drone.land()  # already landing/landed: waits until disarmed
+            t = drone.telemetry()
+            assert t.landed_state == "on_ground" and not t.armed
+            assert math.hypot(t.north_m - 2.0, t.east_m - 2.0) < 0.5
+
+
+EXAMPLES = sorted(p.name for p in (ROOT / "examples").glob("*.py"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("script", EXAMPLES)
+def test_example_runs_against_live_vehicle(script: str) -> None:
+    with live_vehicle(speed=2.0) as loop:
+        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        proc = subprocess.run(
+            [sys.executable, str(ROOT / "examples" / script), "--address", f"udpin:127.0.0.1:{loop.gcs_port}"],
+            capture_output=True,
+            text=True,
+            timeout=240,
+            env=env,
+            cwd=ROOT,
+        )
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        assert not loop.vehicle.armed
+        assert loop.vehicle.landed
+
+
+def test_fly_command_runs_and_stops(capsys: pytest.CaptureFixture[str]) -> None:
+    from vehicle_helpers import free_udp_port
+
+    from missions.fly import main
+
+    port = free_udp_port()
+    assert main(["--duration", "0.5", "--instance", "13", "--gcs-port", str(port)]) == 0
+    out = capsys.readouterr().out
+    assert f"udpin:127.0.0.1:{port}" in out and "udpin://127.0.0.1:14553" in out
+    assert main(["--home", "1,2"]) == 2
+    assert main(["no-such-scenario", "--duration", "0.1"]) == 2

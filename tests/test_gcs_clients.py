@@ -1,0 +1,255 @@
+"""Real clients fly the live vehicle on loopback: a pymavlink script, MAVSDK-Python, MAVProxy.
+
+Each test starts the in-process harness (Simulator with ground + Vehicle +
+GcsEndpoint), drives a full flight with the unmodified client and bounds every
+wait.  MAVSDK and MAVProxy are optional extras: their tests skip when the
+package is not installed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import os
+import queue
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from vehicle_helpers import Gcs, deg_offset, free_udp_port, live_vehicle
+
+from autopilot.vehicle import FlightMode
+from mavlink_bridge import mavlink as M
+from mavlink_bridge.px4 import AutoSubMode, MainMode
+
+pytestmark = pytest.mark.slow
+
+
+def test_pymavlink_script_flies_mission_and_lands() -> None:
+    with live_vehicle(speed=2.0) as loop:
+        gcs = Gcs(loop.gcs_port)
+        try:
+            hb = gcs.wait("HEARTBEAT", 5)
+            assert hb.autopilot == M.MAV_AUTOPILOT_PX4 and hb.type == M.MAV_TYPE_QUADROTOR
+            assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+            gcs.wait("HEARTBEAT", 3, lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+            nan = math.nan
+            ack = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan)  # altitude from MIS_TAKEOFF_ALT
+            assert ack.result == M.MAV_RESULT_ACCEPTED
+            gcs.wait("GLOBAL_POSITION_INT", 20, lambda m: m.relative_alt > 2300)
+            home = gcs.wait("HOME_POSITION", 5)
+            lat0, lon0 = home.latitude * 1e-7, home.longitude * 1e-7
+            wps = []
+            for dn, de in ((5.0, 0.0), (5.0, 5.0)):
+                dlat, dlon = deg_offset(lat0, dn, de)
+                wps.append((int((lat0 + dlat) * 1e7), int((lon0 + dlon) * 1e7)))
+            gcs.mav.mission_count_send(1, 1, len(wps), M.MAV_MISSION_TYPE_MISSION)
+            while True:
+                msg = gcs.wait(["MISSION_REQUEST_INT", "MISSION_ACK"], 5)
+                if msg.get_type() == "MISSION_ACK":
+                    assert msg.type == M.MAV_MISSION_ACCEPTED
+                    break
+                x, y = wps[msg.seq]
+                gcs.mav.mission_item_int_send(1, 1, msg.seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                              M.MAV_CMD_NAV_WAYPOINT, int(msg.seq == 0), 1, 0, 0.5, 0, nan,
+                                              x, y, 3.0, M.MAV_MISSION_TYPE_MISSION)  # fmt: skip
+            ack = gcs.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MainMode.AUTO,
+                              AutoSubMode.MISSION)  # fmt: skip
+            assert ack.result == M.MAV_RESULT_ACCEPTED
+            reached = gcs.wait("MISSION_ITEM_REACHED", 40, lambda m: m.seq == len(wps) - 1)
+            assert reached.seq == 1
+            g = gcs.wait("GLOBAL_POSITION_INT", 3)
+            assert abs(g.lat - wps[-1][0]) < 60 and abs(g.lon - wps[-1][1]) < 90 and abs(g.relative_alt - 3000) < 400
+            assert gcs.command(M.MAV_CMD_NAV_LAND).result == M.MAV_RESULT_ACCEPTED
+            gcs.wait("EXTENDED_SYS_STATE", 20, lambda m: m.landed_state == M.MAV_LANDED_STATE_ON_GROUND)
+            gcs.wait("HEARTBEAT", 10, lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+            assert loop.sim.truth.down_m == 0.0
+        finally:
+            gcs.close()
+
+
+def test_mavsdk_flies_mission_and_lands() -> None:
+    mavsdk = pytest.importorskip("mavsdk", reason="MAVSDK-Python not installed (pip install 'mavsdk<4')")
+    from mavsdk.mission import MissionItem, MissionPlan
+    from mavsdk.offboard import PositionNedYaw
+
+    grpc_port = free_udp_port()  # a free number; mavsdk_server listens on TCP there
+    log: list[str] = []
+
+    async def fly() -> None:
+        drone = mavsdk.System(port=grpc_port)
+        await drone.connect(system_address="udpin://127.0.0.1:14540")
+        try:
+            async for st in drone.core.connection_state():
+                if st.is_connected:
+                    break
+            async for health in drone.telemetry.health():
+                if health.is_global_position_ok and health.is_home_position_ok and health.is_armable:
+                    break
+            log.append("healthy")
+            assert await drone.action.get_takeoff_altitude() == pytest.approx(2.5)
+            await drone.action.arm()
+            async for armed in drone.telemetry.armed():
+                if armed:
+                    break
+            log.append("armed")
+            await drone.action.takeoff()
+            async for in_air in drone.telemetry.in_air():
+                if in_air:
+                    break
+            async for pos in drone.telemetry.position():
+                if pos.relative_altitude_m > 2.2:
+                    break
+            log.append("took off")
+            home = None
+            async for h in drone.telemetry.home():
+                home = h
+                break
+            assert home is not None
+            items = []
+            for dn, de in ((4.0, 0.0), (4.0, 4.0)):
+                dlat, dlon = deg_offset(home.latitude_deg, dn, de)
+                items.append(MissionItem(home.latitude_deg + dlat, home.longitude_deg + dlon, 3.0, 2.0, False,
+                                         math.nan, math.nan, MissionItem.CameraAction.NONE, math.nan, math.nan,
+                                         math.nan, math.nan, math.nan, MissionItem.VehicleAction.NONE))  # fmt: skip
+            await drone.mission.upload_mission(MissionPlan(items))
+            downloaded = await drone.mission.download_mission()
+            assert len(downloaded.mission_items) == 2
+            log.append("uploaded")
+            await drone.mission.start_mission()
+            async for progress in drone.mission.mission_progress():
+                if progress.current == progress.total == 2:
+                    break
+            assert await drone.mission.is_mission_finished()
+            log.append("mission finished")
+            # Offboard, PX4 style: a setpoint first, then start; stop goes to Hold.
+            await drone.offboard.set_position_ned(PositionNedYaw(1.0, 1.0, -3.0, 0.0))
+            await drone.offboard.start()
+            async for pv in drone.telemetry.position_velocity_ned():
+                p = pv.position
+                if math.dist((p.north_m, p.east_m, p.down_m), (1.0, 1.0, -3.0)) < 0.2:
+                    break
+            await drone.offboard.stop()
+            log.append("offboard")
+            dlat, dlon = deg_offset(home.latitude_deg, 2.0, 0.0)
+            target = (home.latitude_deg + dlat, home.longitude_deg + dlon)
+            await drone.action.goto_location(*target, home.absolute_altitude_m + 2.5, 0.0)
+            async for pos in drone.telemetry.position():
+                if abs(pos.latitude_deg - target[0]) < 2e-6 and abs(pos.relative_altitude_m - 2.5) < 0.2:
+                    break
+            log.append("goto")
+            await drone.action.land()
+            async for in_air in drone.telemetry.in_air():
+                if not in_air:
+                    break
+            async for armed in drone.telemetry.armed():
+                if not armed:
+                    break
+            log.append("landed and disarmed")
+        finally:
+            drone._stop_mavsdk_server()
+
+    with live_vehicle(speed=2.0, api_port=14540) as loop:
+        try:
+            asyncio.run(asyncio.wait_for(fly(), 120))
+        except TimeoutError:
+            pytest.fail(f"MAVSDK flight timed out after {log}")
+        assert log[-1] == "landed and disarmed"
+        assert loop.vehicle.mission_finished and not loop.vehicle.armed
+        assert loop.endpoint.stats.by_type.get("MISSION_ITEM_INT", 0) >= 4  # 2 waypoints + 2 speed items
+
+
+def _mavproxy() -> list[str]:
+    pytest.importorskip("MAVProxy", reason="MAVProxy not installed (its own extra: pip install MAVProxy)")
+    exe = shutil.which("mavproxy.py") or str(Path(sys.executable).with_name("mavproxy.py"))
+    if not Path(exe).exists():
+        pytest.skip("mavproxy.py script not found next to the interpreter")
+    return [sys.executable, exe]
+
+
+class _Lines:
+    """Lines of a process's output, read by a thread, awaited with a bound."""
+
+    def __init__(self, proc: subprocess.Popen[str]) -> None:
+        self.lines: list[str] = []
+        self._q: queue.Queue[str] = queue.Queue()
+        assert proc.stdout is not None
+        self._t = threading.Thread(target=self._read, args=(proc.stdout,), daemon=True)
+        self._t.start()
+
+    def _read(self, stream: object) -> None:
+        for line in stream:  # type: ignore[attr-defined]
+            self._q.put(line.rstrip("\n"))
+
+    def wait(self, needle: str, timeout_s: float) -> str:
+        deadline = time.monotonic() + timeout_s
+        for line in self.lines:
+            if needle in line:
+                return line
+        while time.monotonic() < deadline:
+            try:
+                line = self._q.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            self.lines.append(line)
+            if needle in line:
+                return line
+        raise AssertionError(f"MAVProxy never printed {needle!r} within {timeout_s} s; output: {self.lines[-30:]}")
+
+
+def test_mavproxy_shows_vehicle_loads_params_and_arms(tmp_path: Path) -> None:
+    cmd = _mavproxy()
+    with live_vehicle(speed=1.0) as loop:
+        env = dict(os.environ, MAVLINK20="1")
+        proc = subprocess.Popen(
+            [*cmd, f"--master=udpin:127.0.0.1:{loop.gcs_port}", "--nowait", f"--state-basedir={tmp_path}"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            cwd=tmp_path,
+            env=env,
+        )
+        out = _Lines(proc)
+        assert proc.stdin is not None
+
+        def say(line: str) -> None:
+            assert proc.stdin is not None
+            proc.stdin.write(line + "\n")
+            proc.stdin.flush()
+
+        try:
+            out.wait("Detected vehicle 1:1", 30)
+            out.wait("Mode LOITER", 10)  # PX4 AUTO_LOITER, as MAVProxy names it
+            say("param fetch")
+            received = out.wait("Received", 30)
+            n = int(received.split()[1])
+            assert n == len(loop.vehicle.params)
+            say("param show MIS_TAKEOFF_ALT")
+            out.wait("MIS_TAKEOFF_ALT", 10)
+            say("param set MIS_TAKEOFF_ALT 3")
+            deadline = time.monotonic() + 10
+            while loop.vehicle.params["MIS_TAKEOFF_ALT"] != 3.0 and time.monotonic() < deadline:
+                time.sleep(0.1)
+            assert loop.vehicle.params["MIS_TAKEOFF_ALT"] == 3.0
+            say("arm throttle")
+            out.wait("ARMED", 15)
+            assert loop.vehicle.armed
+            say("disarm")
+            out.wait("DISARMED", 15)
+            assert not loop.vehicle.armed
+            assert loop.vehicle.mode is FlightMode.HOLD
+        finally:
+            try:
+                say("exit")
+            except (BrokenPipeError, OSError, AssertionError):
+                pass
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=5)
