@@ -24,6 +24,19 @@ from missions.scenario import load_scenario
 from missions.two_process import free_udp_port
 
 
+def machine_floor(seconds: float, dt: float) -> np.ndarray:
+    """Lateness (ms) of a bare 500 Hz deadline loop in this process: the machine's own jitter floor."""
+    from dscquad.runtime import sleep_until
+
+    late = []
+    nxt = time.perf_counter()
+    for _ in range(int(seconds / dt)):
+        nxt += dt
+        sleep_until(nxt)
+        late.append(time.perf_counter() - nxt)
+    return np.asarray(late) * 1e3
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=60.0)
@@ -71,6 +84,11 @@ def main() -> None:
     print(
         f"period error: p50 {np.percentile(err, 50):.3f} ms, p99 {np.percentile(err, 99):.3f} ms, "
         f"max {err.max():.3f} ms"
+    )
+    floor = machine_floor(min(args.seconds, 10.0), dt)
+    print(
+        f"machine floor (bare deadline loop, no MAVLink, no model): p50 {np.percentile(floor, 50):.3f} ms, "
+        f"p99 {np.percentile(floor, 99):.3f} ms, max {floor.max():.3f} ms"
     )
     ok = abs(rate - nominal) / nominal <= 0.005 and np.percentile(err, 99) <= 0.2
     print(f"target 500 Hz +- 0.5 %, p99 <= 0.2 ms: {'met' if ok else 'NOT met'}")

@@ -15,7 +15,9 @@ Clock modes
 
     ``realtime``: free-runs at 1/dt by the wall clock, applying whichever
     command arrived last (one step late, as real hardware is).  With no
-    command for ``esc_timeout_s`` the motors stop, as a real ESC does.
+    command for ``esc_timeout_s`` the motors stop, as a real ESC does.  A late
+    tick is caught up at once; beyond ``max_lag_s`` behind (the machine was
+    suspended) the missed ticks are dropped and counted in ``lag_resets``.
 
 Bad packets are counted and dropped; they never stall lockstep.
 """
@@ -62,6 +64,7 @@ class SitlConfig:
     resend_s: float = 0.05
     esc_timeout_s: float = 0.1
     spin_s: float = 0.0005
+    max_lag_s: float = 0.25
     mirror: list[Address] = field(default_factory=list)
     log_path: Path | None = None
 
@@ -97,6 +100,7 @@ class SitlProcess:
         self.rows: list[tuple[float, ...]] = []
         self.record = True  # keep the per-step truth log (off for open-ended runs without --log)
         self.esc_timeouts = 0
+        self.lag_resets = 0
         self._last_hb_us = -(10**12)
         self.framer = codec.FastFramer(SIM_SYSID, SIM_COMPID)
         self._scale = codec_cmd.full_scale_rad_s
@@ -159,6 +163,7 @@ class SitlProcess:
             "foreign": s.foreign,
             "sent": s.sent,
             "esc_timeouts": self.esc_timeouts,
+            "lag_resets": self.lag_resets,
             "clipped_steps": self.sim.clipped_steps,
             "loop_wall_us": loop_us,
         }
@@ -286,9 +291,13 @@ class SitlProcess:
             self._send_state(sim.observe())
             k += 1
             next_tick += dt
-            if next_tick < time.perf_counter() - 10 * dt:
-                next_tick = time.perf_counter()  # far behind (suspended?): resynchronise
-            sleep_until(next_tick)
+            behind = time.perf_counter() - next_tick
+            if behind > cfg.max_lag_s:
+                next_tick = time.perf_counter()  # far behind (suspended?): give up on those ticks
+                self.lag_resets += 1
+            elif behind < 0.0:
+                sleep_until(next_tick)
+            # else: late by less than max_lag_s; step at once to catch up with the wall clock
 
     def save(self, path: Path, result: SitlResult) -> None:
         import numpy as np
