@@ -36,6 +36,8 @@ from autopilot.params import AxisGains, ControllerGains, NominalModel
 from dscquad.types import MotorCommand, Reference, VehicleState
 
 _TWO_PI = 2.0 * math.pi
+#: Smallest thrust eq. 8 divides by: with omega_min = 0 the clamped U1 can be 0.
+_U1_FLOOR_N = 1e-3
 
 
 class ControlOutput(NamedTuple):
@@ -186,7 +188,7 @@ class CascadeController:
         gx_, gy_ = g.x, g.y
         s_x = ex_dot + gx_.lam * ex  # eq. 3
         s_y = ey_dot + gy_.lam * ey
-        k = self._sign_eq8 * mass / u1
+        k = self._sign_eq8 * mass / (u1 if u1 > _U1_FLOOR_N else _U1_FLOOR_N)  # omega_min may be 0
         ax = k * (-ct / mass * vn - ref.a_north_m_s2 + gx_.lam * ex_dot + smoothed_signum(s_x, gx_))
         ay = k * (-ct / mass * ve - ref.a_east_m_s2 + gy_.lam * ey_dot + smoothed_signum(s_y, gy_))
         sp, cp = math.sin(psi), math.cos(psi)

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
 from autopilot.controller import ControlOutput
-from dscquad.log_schema import control_row
+from dscquad.log_schema import CONTROL_COLUMNS, control_row
 from dscquad.runtime import StopSignal, save_log
 from dscquad.types import Reference, RunOutcome, VehicleState
 from mavlink_bridge import codec
@@ -104,6 +104,9 @@ class AutopilotProcess:
         self._last_time_us: int | None = None
         self._last_reply: bytes = b""
         self._last_state: VehicleState | None = None
+        self._last_state_wall = time.monotonic()
+        self._svc_offset_s = 0.0
+        self._frozen_s = 0.0
         self.framer = codec.FastFramer(AUTOPILOT_SYSID, AUTOPILOT_COMPID)
         self._scale = codec_cmd.full_scale_rad_s
 
@@ -152,7 +155,11 @@ class AutopilotProcess:
             else:
                 got = link.recv_raw(wait=True)
             if got is not None:
-                handled = self._handle(*got)
+                try:
+                    handled = self._handle(*got)
+                except (ArithmeticError, ValueError, OverflowError) as exc:
+                    # A state the cascade cannot answer (e.g. non-finite): stop cleanly, the simulator hears why.
+                    return RunOutcome.FAILED, f"controller failed at step {self.steps}: {type(exc).__name__}: {exc}"
                 if handled is True:
                     heard = time.monotonic()
                     in_failsafe = False
@@ -176,9 +183,30 @@ class AutopilotProcess:
                     svc.tick(self._now_s(), self._last_state)
         return RunOutcome.INTERRUPTED, f"stopped by {self.stop.describe() if self.stop else 'request'}"
 
+    #: Silence (wall s) after which the services' clock runs on by itself.
+    FROZEN_AFTER_S = 0.1
+
+    def _note_state(self, state: VehicleState) -> None:
+        """A new state arrived: the services' clock follows the simulation again, keeping any lead."""
+        self._last_state = state
+        self._last_state_wall = time.monotonic()
+        if self._frozen_s:
+            self._svc_offset_s += self._frozen_s  # the time it ran alone is kept: it never goes backwards
+            self._frozen_s = 0.0
+
     def _now_s(self) -> float:
-        """Simulation time of the last state (the only clock the vehicle side sees)."""
-        return self._last_state.time_us * 1e-6 if self._last_state is not None else 0.0
+        """The services' clock: the simulation time of the last state while states flow.
+
+        When the simulator falls silent the simulation clock stops, which would
+        also stop every ground-station stream and watchdog (HEARTBEAT, telemetry
+        and data-link loss).  So after ``FROZEN_AFTER_S`` of silence this clock
+        runs on at wall-clock rate from where the simulation stopped, and keeps
+        that lead (an offset) when states resume: it never goes backwards.
+        """
+        sim_s = self._last_state.time_us * 1e-6 if self._last_state is not None else 0.0
+        silent = time.monotonic() - self._last_state_wall - self.FROZEN_AFTER_S
+        self._frozen_s = silent if silent > 0.0 else 0.0
+        return sim_s + self._svc_offset_s + self._frozen_s
 
     def _handle(self, data: bytes, addr: Address) -> bool | tuple[RunOutcome, str]:
         """One datagram.  True: a state from the simulator (answered); a tuple: the run ends; False: neither."""
@@ -210,11 +238,11 @@ class AutopilotProcess:
             link.send_bytes(self._last_reply, (addr,))
             self._last_time_us = state.time_us
             self.steps += 1
-            self._last_state = state
+            self._note_state(state)
             if self.record:
                 self.rows.append(_control_row(state.time_us, ref, out))
             for svc in self.services:
-                svc.tick(state.time_us * 1e-6, state)
+                svc.tick(self._now_s(), state)
             return True
         msg = link.decode(data)
         if msg is None:
@@ -233,7 +261,7 @@ class AutopilotProcess:
     def save(self, path: Path, result: AutopilotResult) -> None:
         import numpy as np
 
-        table = np.array(self.rows, dtype=float) if self.rows else np.zeros((0, 17))
+        table = np.array(self.rows, dtype=float) if self.rows else np.zeros((0, 1 + len(CONTROL_COLUMNS)))
         save_log(
             path,
             control=table,
@@ -315,7 +343,7 @@ def main(argv: list[str] | None = None) -> int:
         failsafe_timeout_s=args.failsafe_timeout,
     )
     proc = AutopilotProcess(flight, link, codec.CommandCodec(scenario.nominal.omega_max_rad_s), config, stop, services)
-    proc.record = args.log is not None or not args.gcs
+    proc.record = args.log is not None
     print(
         f"dscquad autopilot: {scenario.name}, {args.clock}, listening on {args.host}:{port}",
         file=sys.stderr,

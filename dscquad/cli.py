@@ -17,9 +17,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.in_process:
         record = run_in_process(scenario)
     else:
+        from mavlink_bridge.link import SIM_PORT
         from missions.two_process import run_two_process
 
-        record = run_two_process(scenario, instance=args.instance, timeout_s=args.timeout)
+        port = SIM_PORT + args.instance if args.instance else None  # default: any free loopback port
+        record = run_two_process(scenario, instance=args.instance, port=port, timeout_s=args.timeout)
     metrics = write_outputs(record, args.out)
     print(f"{scenario.name}: {record.outcome.value} -> {args.out}/timeseries.csv, {args.out}/metrics.json")
     if "max_error_m" in metrics:
@@ -67,7 +69,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except ParamError as exc:  # includes ScenarioError
+    except (ParamError, RuntimeError, OSError) as exc:  # ScenarioError, TwoProcessError, a port in use...
         print(f"dscquad: error: {exc}", file=sys.stderr)
         return 2
 

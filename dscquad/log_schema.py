@@ -25,6 +25,10 @@ TRUTH_COLUMNS = (
     "q",
     "r",
     "clipped",
+    "u1_applied",
+    "u2_applied",
+    "u3_applied",
+    "u4_applied",
 )
 #: Columns of the controller log (autopilot side), after t.
 CONTROL_COLUMNS = (
@@ -44,6 +48,7 @@ CONTROL_COLUMNS = (
     "omega2",
     "omega3",
     "omega4",
+    "alloc_clipped",
 )
 COLUMNS = ("t", *TRUTH_COLUMNS, *CONTROL_COLUMNS)
 UNITS = {
@@ -61,6 +66,11 @@ UNITS = {
     "q": "rad/s",
     "r": "rad/s",
     "clipped": "1",
+    "u1_applied": "N",
+    "u2_applied": "N",
+    "u3_applied": "N",
+    "u4_applied": "N m",
+    "alloc_clipped": "1",
     "x_d": "m",
     "y_d": "m",
     "z_d": "m",
@@ -80,11 +90,30 @@ UNITS = {
 }
 
 
-def truth_row(time_us: int, truth: VehicleState, clipped: bool) -> tuple[float, ...]:
-    return (time_us * 1e-6, *truth[1:], 1.0 if clipped else 0.0)
+def truth_row(time_us: int, truth: VehicleState, inputs: Any) -> tuple[float, ...]:
+    """The true state at the start of a step and what the motors applied over it.
+
+    ``clipped``: the plant's motors saturated a commanded speed (sitl.model.read_motors);
+    ``u*_applied``: eq. 1 of the speeds the motors actually ran at.
+    """
+    return (
+        time_us * 1e-6,
+        *truth[1:],
+        1.0 if inputs.clipped else 0.0,
+        inputs.u1_n,
+        inputs.u2_n,
+        inputs.u3_n,
+        inputs.u4_nm,
+    )
 
 
 def control_row(ref: Any, out: Any) -> tuple[float, ...]:
+    """The reference, the cascade's demanded U (eq. 5, 12) and signals, and the command.
+
+    ``alloc_clipped``: the allocation (eq. 1 inverted) had to clip a motor speed
+    to the limits of the controller's nominal model, i.e. the demanded U was
+    not feasible.
+    """
     c = out.command
     return (
         ref.north_m,
@@ -103,4 +132,5 @@ def control_row(ref: Any, out: Any) -> tuple[float, ...]:
         c.omega_2_rad_s,
         c.omega_3_rad_s,
         c.omega_4_rad_s,
+        1.0 if out.allocation_clipped else 0.0,
     )

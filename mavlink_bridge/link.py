@@ -10,6 +10,7 @@ and dropped.  Message ids the caller does not want are counted by the caller
 from __future__ import annotations
 
 import errno
+import ipaddress
 import select
 import socket
 from dataclasses import dataclass
@@ -50,8 +51,12 @@ class LinkStats:
     send_errors: int = 0
 
 
-def parse_address(text: str) -> Address:
-    """``HOST:PORT`` (as MAVProxy's ``--out``) to an address tuple."""
+def parse_address(text: str, loopback_only: bool = True) -> Address:
+    """``HOST:PORT`` (as MAVProxy's ``--out``) to an address tuple.
+
+    With ``loopback_only`` (the default, as every socket here binds 127.0.0.1)
+    HOST must be ``localhost`` or an IPv4 address in 127.0.0.0/8.
+    """
     if text.startswith("udp:"):
         text = text[4:]
     host, sep, port = text.rpartition(":")
@@ -63,6 +68,14 @@ def parse_address(text: str) -> Address:
         raise ValueError(f"{text!r}: port {port!r} is not a number") from None
     if not 0 < p < 65536:
         raise ValueError(f"{text!r}: port {p} out of range 1..65535")
+    if host == "localhost":
+        host = "127.0.0.1"
+    try:
+        ip = ipaddress.IPv4Address(host)
+    except ValueError:
+        raise ValueError(f"{text!r}: host {host!r} is not an IPv4 address (or localhost)") from None
+    if loopback_only and not ip.is_loopback:
+        raise ValueError(f"{text!r}: {host} is not a loopback address; this link binds 127.0.0.1 and sends only there")
     return host, p
 
 

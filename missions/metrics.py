@@ -68,10 +68,20 @@ def compute_metrics(record: RunRecord) -> dict[str, Any]:
         "u4": (-2 * km * wmax**2, 2 * km * wmax**2),
     }
     out["max_abs_u"] = {
-        k: {"value": _f(np.max(np.abs(col(k)))), "limit_low": lo, "limit_high": hi, "unit": "N m" if k == "u4" else "N"}
+        k: {
+            "value": _f(np.max(np.abs(col(k)))),  # what the cascade demanded (eq. 5, 12)
+            "applied": _f(np.max(np.abs(col(f"{k}_applied")))),  # eq. 1 of the speeds the motors ran at
+            "limit_low": lo,
+            "limit_high": hi,
+            "unit": "N m" if k == "u4" else "N",
+        }
         for k, (lo, hi) in limits.items()
     }
-    out["clipped_fraction"] = _f(np.mean(col("clipped")))
+    # A step is clipped when either the allocation (controller) or the motors (plant) had to saturate.
+    plant, alloc = col("clipped") > 0.5, col("alloc_clipped") > 0.5
+    out["clipped_fraction"] = _f(np.mean(plant | alloc))
+    out["clipped_fraction_by_side"] = {"allocation": _f(np.mean(alloc)), "motors": _f(np.mean(plant))}
+
     out["dsc_lag_rms_rad"] = {
         "theta": _f(np.sqrt(np.mean((col("theta_d") - col("theta_bar")) ** 2))),
         "phi": _f(np.sqrt(np.mean((col("phi_d") - col("phi_bar")) ** 2))),

@@ -74,7 +74,7 @@ def run_in_process(scenario: Scenario, wire: Wire | None = None) -> RunRecord:
             ref, out = flight.control(measured)
             command = out.command if wire is None else wire.command(out.command)
             inputs = sim.advance(command)
-            append(truth_row(truth.time_us, truth, inputs.clipped) + control_row(ref, out))
+            append(truth_row(truth.time_us, truth, inputs) + control_row(ref, out))
         sim.model.check_sane()
     except ModelDiverged as exc:
         outcome, detail = RunOutcome.DIVERGED, str(exc)

@@ -166,6 +166,11 @@ def parse(doc: dict[str, Any], source: str) -> Scenario:
         gains = load(ControllerGains, doc.get("gains", {}), "[gains]")
         wind = load(WindParams, doc.get("wind", {}), "[wind]")
         noise = load(NoiseParams, doc.get("noise", {}), "[noise]")
+        for section, params in (("[wind]", wind), ("[noise]", noise)):
+            try:
+                params.check_used()
+            except ParamError as exc:
+                raise ParamError(f"{section} {exc}") from None
     except ParamError as exc:
         raise ScenarioError(f"{source}: {exc}") from None
     return Scenario(run, kind, ref, initial, unc, nominal, gains, wind, noise, source, doc)

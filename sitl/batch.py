@@ -276,7 +276,7 @@ class BatchStepper:
         gx_, gy_ = g["x"], g["y"]
         s_x = ex_dot + gx_["lam"] * ex
         s_y = ey_dot + gy_["lam"] * ey
-        k = 1.0 * mass / u1
+        k = mass / np.maximum(u1, 1e-3)  # as the scalar controller: omega_min may be 0
         ax = k * (-ct / mass * vn - ref.a_north_m_s2 + gx_["lam"] * ex_dot + self._sgn(s_x, gx_))
         ay = k * (-ct / mass * ve - ref.a_east_m_s2 + gy_["lam"] * ey_dot + self._sgn(s_y, gy_))
         sp, cp = np.sin(psi), np.cos(psi)
@@ -330,10 +330,11 @@ class BatchStepper:
         b3 = u3 / (2.0 * self.m_kf)
         d = u4 / (4.0 * self.m_km)
         lo, hi = self.m_sq_lo, self.m_sq_hi
-        w1 = np.sqrt(np.minimum(np.maximum(a + b3 + d, lo), hi))
-        w2 = np.sqrt(np.minimum(np.maximum(a + b2 - d, lo), hi))
-        w3 = np.sqrt(np.minimum(np.maximum(a - b3 + d, lo), hi))
-        w4 = np.sqrt(np.minimum(np.maximum(a - b2 - d, lo), hi))
+        sq = (a + b3 + d, a + b2 - d, a - b3 + d, a - b2 - d)
+        self.alloc_clipped = np.zeros(self.n, dtype=bool)
+        for v in sq:
+            self.alloc_clipped |= (v < lo) | (v > hi)
+        w1, w2, w3, w4 = (np.sqrt(np.minimum(np.maximum(v, lo), hi)) for v in sq)
         self.rotor_sum_ctrl = -w1 + w2 - w3 + w4
         return w1, w2, w3, w4
 
@@ -431,7 +432,7 @@ class BatchStepper:
             self._sum_sq += err * err * live
             self._sum_abs += err * live
             self._max_abs = np.where(alive, np.maximum(self._max_abs, err), self._max_abs)
-        self._clipped += clipped & alive
+        self._clipped += (clipped | self.alloc_clipped) & alive  # as metrics.clipped_fraction
         self.steps_logged += alive
         dt = self.dt_s
         hd = 0.5 * dt

@@ -31,6 +31,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from dscquad.log_schema import TRUTH_COLUMNS, truth_row
 from dscquad.runtime import AtomicFile, StopSignal, save_log, sleep_until
 from dscquad.types import MotorCommand, RunOutcome, VehicleState
 from mavlink_bridge import codec
@@ -45,7 +46,7 @@ from mavlink_bridge.link import (
     parse_address,
 )
 from mavlink_bridge.link import mavlink as _mav
-from sitl.model import ModelDiverged
+from sitl.model import ModelDiverged, MotorInputs
 from sitl.simulator import Simulator
 
 HEARTBEAT = _mav.MAVLINK_MSG_ID_HEARTBEAT
@@ -123,9 +124,9 @@ class SitlProcess:
         for msg in codec.gcs_view(measured):
             self.link.send(msg, *out)
 
-    def _record(self, truth: VehicleState, clipped: bool) -> None:
+    def _record(self, truth: VehicleState, inputs: MotorInputs) -> None:
         if self.record:
-            self.rows.append((truth.time_us * 1e-6, *truth[1:], 1.0 if clipped else 0.0))
+            self.rows.append(truth_row(truth.time_us, truth, inputs))
 
     def _check_heartbeat(self, msg: _mav.MAVLink_message) -> None:
         if msg.system_status == POWEROFF:
@@ -152,6 +153,8 @@ class SitlProcess:
             outcome, detail = RunOutcome.DIVERGED, str(exc)
         except PeerLost as exc:
             outcome, detail = RunOutcome.PEER_LOST, str(exc)
+        except (OSError, ArithmeticError, ValueError) as exc:  # the peer still hears why we stop
+            outcome, detail = RunOutcome.FAILED, f"{type(exc).__name__}: {exc}"
         loop_us = round((time.perf_counter() - t0) * 1e6)
         self._say_goodbye(outcome)
         s = self.link.stats
@@ -176,7 +179,7 @@ class SitlProcess:
         sim, cfg = self.sim, self.config
         start = time.perf_counter()
         k = 0
-        pending: tuple[VehicleState, bool] | None = None
+        pending: tuple[VehicleState, MotorInputs] | None = None
         try:
             while (self.steps is None or k < self.steps) and not self._stopping():
                 truth = sim.truth
@@ -191,7 +194,7 @@ class SitlProcess:
                 if command is None:
                     return
                 inputs = sim.advance(command)
-                pending = (truth, inputs.clipped)
+                pending = (truth, inputs)
                 k += 1
         finally:
             if pending is not None:
@@ -268,9 +271,13 @@ class SitlProcess:
         while (self.steps is None or k < self.steps) and not self._stopping():
             while (got := link.recv_raw()) is not None:
                 received = self._dispatch(*got)
-                if received is not None:
-                    command = received
-                    last_command_at = time.perf_counter()
+                if received is None:
+                    continue
+                if received.time_us < command.time_us:
+                    link.stats.stale += 1  # older than the command we hold: out of order
+                    continue
+                command = received
+                last_command_at = time.perf_counter()
             now = time.perf_counter()
             applied = command
             if now - last_command_at > cfg.esc_timeout_s:
@@ -287,7 +294,7 @@ class SitlProcess:
                 silent_since = time.monotonic()
             truth = sim.truth
             inputs = sim.advance(applied)
-            self._record(truth, inputs.clipped)
+            self._record(truth, inputs)
             self._send_state(sim.observe())
             k += 1
             next_tick += dt
@@ -302,7 +309,7 @@ class SitlProcess:
     def save(self, path: Path, result: SitlResult) -> None:
         import numpy as np
 
-        table = np.array(self.rows, dtype=float) if self.rows else np.zeros((0, 14))
+        table = np.array(self.rows, dtype=float) if self.rows else np.zeros((0, 1 + len(TRUTH_COLUMNS)))
         save_log(
             path,
             truth=table,
@@ -375,7 +382,7 @@ def main(argv: list[str] | None = None) -> int:
         file=sys.stderr,
         flush=True,
     )
-    proc.record = args.log is not None or steps is not None
+    proc.record = args.log is not None
     with link:
         result = proc.run()
     if tlog is not None:

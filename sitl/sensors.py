@@ -39,10 +39,25 @@ class NoiseParams:
 
     def __post_init__(self) -> None:
         check(self)
+
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             from dscquad.params import ParamError
 
             raise ParamError(f"seed = {self.seed!r}: expected a non-negative integer")
+
+    def check_used(self) -> None:
+        """Raise ParamError for levels that ``enabled`` would ignore, or ``enabled`` with no level."""
+        from dscquad.params import ParamError
+
+        if not isinstance(self.enabled, bool):
+            raise ParamError(f"enabled = {self.enabled!r}: expected true or false")
+        levels = [f.name for f in fields(self) if f.name not in ("enabled", "seed") and getattr(self, f.name) > 0.0]
+        if not self.enabled and levels:
+            raise ParamError(
+                f"{levels[0]} = {getattr(self, levels[0])!r} with enabled = false: expected enabled = true"
+            )
+        if self.enabled and not levels:
+            raise ParamError("enabled = true but every standard deviation is 0: expected at least one level > 0")
 
     def sds(self) -> tuple[float, ...]:
         return tuple(getattr(self, f.name) for f in fields(self) if f.name not in ("enabled", "seed"))

@@ -31,6 +31,20 @@ class WindParams:
             raise ParamError(f"kind = {self.kind!r}: expected one of {list(WIND_KINDS)}")
         check(self)
 
+    def check_used(self) -> None:
+        """Raise ParamError for a value the chosen kind would ignore (a file must not run half-configured)."""
+        speeds = {"north_m_s": self.north_m_s, "east_m_s": self.east_m_s, "down_m_s": self.down_m_s}
+        if self.kind == "none":
+            for key, value in speeds.items():
+                if value != 0.0:
+                    raise ParamError(f"{key} = {value!r} with kind = 'none': expected kind = constant, step or gust")
+        if self.kind in ("none", "constant") and self.onset_s != 0.0:
+            raise ParamError(f"onset_s = {self.onset_s!r} with kind = {self.kind!r}: expected kind = step or gust")
+        if self.kind != "gust" and self.gust_duration_s != 1.0:
+            raise ParamError(
+                f"gust_duration_s = {self.gust_duration_s!r} with kind = {self.kind!r}: expected kind = gust"
+            )
+
     def at(self, time_s: float) -> tuple[float, float, float]:
         """V_wind (NED, m/s) at ``time_s``."""
         kind = self.kind

@@ -41,13 +41,45 @@ def test_the_six_paper_cases_are_built_in():
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
-def test_every_scenario_flies_the_full_20_s_without_saturating(flight, name):
+def test_every_scenario_flies_the_full_20_s_with_applied_u_inside_eq1(flight, name):
     rec = flight(name)
     assert rec.outcome is RunOutcome.COMPLETED, rec.detail
     assert rec.table.shape[0] == rec.scenario.steps == 10_000
     np.testing.assert_allclose(rec.column("t"), np.arange(10_000) * 0.002, atol=1e-12)
     assert np.all(np.isfinite(rec.table))
-    assert rec.column("clipped").sum() == 0  # the paper's cases stay inside the motor limits
+    # The allocation already clips to the (nominal = plant) motor limits, so the motors never have to.
+    assert rec.column("clipped").sum() == 0
+    p = rec.scenario.plant
+    kf, km, wmin, wmax = p.k_f_n_s2, p.k_m_nm_s2, p.omega_min_rad_s, p.omega_max_rad_s
+    assert np.all(rec.column("u1_applied") >= 4 * kf * wmin**2 - 1e-9)
+    assert np.all(rec.column("u1_applied") <= 4 * kf * wmax**2 + 1e-9)
+    for k in ("u2", "u3"):
+        assert np.max(np.abs(rec.column(f"{k}_applied"))) <= kf * wmax**2 + 1e-9
+    assert np.max(np.abs(rec.column("u4_applied"))) <= 2 * km * wmax**2 + 1e-9
+    # Where the demand was feasible the motors delivered it exactly (eq. 1 inverted, then eq. 1).
+    ok = rec.column("alloc_clipped") == 0
+    for k in ("u1", "u2", "u3", "u4"):
+        np.testing.assert_allclose(rec.column(f"{k}_applied")[ok], rec.column(k)[ok], rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    "name, saturates",
+    [("nominal", False), ("wind", False), ("mass20-inertia10", False), ("mass35-inertia15", False),
+     ("offset-start", True), ("noise", True)],
+)  # fmt: skip
+def test_allocation_saturation_is_recorded(flight, name, saturates):
+    """The demanded roll/pitch forces exceed eq. 1's +-k_f w_max^2 in the offset start and under noise."""
+    rec = flight(name)
+    alloc = rec.column("alloc_clipped")
+    assert (alloc.sum() > 0) == saturates
+    demanded = np.maximum(np.abs(rec.column("u2")), np.abs(rec.column("u3")))
+    limit = rec.scenario.plant.k_f_n_s2 * rec.scenario.plant.omega_max_rad_s**2
+    if saturates:
+        assert demanded.max() > limit  # ...which is why it clipped
+    from missions.metrics import compute_metrics
+
+    m = compute_metrics(rec)
+    assert m["clipped_fraction"] == pytest.approx(float(np.mean(alloc > 0.5)))
 
 
 def test_nominal_tracks_eq15_within_the_paper_figures(flight):

@@ -450,8 +450,8 @@ def test_wrong_frame_ids_in_a_valid_odometry_raise_codec_error(frame_id, child_f
     [
         ("127.0.0.1:14550", ("127.0.0.1", 14550)),
         ("udp:127.0.0.1:14550", ("127.0.0.1", 14550)),
-        ("localhost:1", ("localhost", 1)),
-        ("10.0.0.2:65535", ("10.0.0.2", 65535)),
+        ("localhost:1", ("127.0.0.1", 1)),
+        ("127.0.0.5:65535", ("127.0.0.5", 65535)),
     ],
 )
 def test_parse_address(text, expected):
@@ -471,6 +471,8 @@ def test_parse_address(text, expected):
         ("127.0.0.1:0", "out of range"),
         ("127.0.0.1:-1", "out of range"),
         ("127.0.0.1:65536", "out of range"),
+        ("10.0.0.2:65535", "not a loopback address"),
+        ("example.org:14550", "not an IPv4 address"),
     ],
 )
 def test_parse_address_errors(text, message):

@@ -284,3 +284,17 @@ def test_link_watchdogs_without_thread() -> None:
         assert v.telemetry_ok
     finally:
         loop.stop()
+
+
+def test_absurd_altitudes_are_refused(vehicle) -> None:  # type: ignore[no-untyped-def]
+    """Review regression: NAV_TAKEOFF / DO_REPOSITION / a waypoint at 1e30 m used to be accepted and flown."""
+    loop, gcs = vehicle
+    gcs.wait("HEARTBEAT")
+    nan = math.nan
+    assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, 1e30).result == M.MAV_RESULT_DENIED
+    ack = gcs.command(M.MAV_CMD_DO_REPOSITION, -1, 1, 0, nan, nan, nan, 3.4e38)
+    assert ack.result == M.MAV_RESULT_DENIED
+    lat, lon = 473977420, 85455940
+    rel = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    result = _upload(gcs, [(rel, M.MAV_CMD_NAV_WAYPOINT, 1, 0, 1.0, 0, nan, lat, lon, 3.4e38)])
+    assert result == M.MAV_MISSION_INVALID_PARAM7

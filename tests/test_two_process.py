@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dscquad.log_schema import COLUMNS, TRUTH_COLUMNS
+from dscquad.log_schema import COLUMNS, TRUTH_COLUMNS, truth_row
 from dscquad.types import MotorCommand, RunOutcome, VehicleState
 from mavlink_bridge import codec, mavlink, mavutil
 from mavlink_bridge.link import AUTOPILOT_COMPID, AUTOPILOT_SYSID, SIM_COMPID, SIM_PORT, SIM_SYSID, UdpLink
@@ -369,10 +369,8 @@ def test_bad_packets_sent_during_a_run_change_nothing(listener, tmp_path, monkey
             tick = 0
             while not stop.is_set():
                 t = listener.last_time_us
-                # Step 1 is out only once the autopilot has locked onto the simulator: from then on the SITL
-                # gets junk too.  (Before that, junk at the SITL's port would hold back the re-send of a
-                # first state lost to a late autopilot: the watchdog bug of the xfail test below.)
-                ports = (ap_port, sitl_port) if t > 0 else (ap_port,)
+                # Both ports get junk from the start: junk neither stalls the start-up re-send nor the run.
+                ports = (ap_port, sitl_port)
                 for data in junk[tick % 4 :: 4]:  # a quarter of the kinds each tick, all of them every 4 ticks
                     for port in ports:
                         send(data, port)
@@ -546,7 +544,7 @@ def test_bad_packets_from_the_simulator_address_are_counted_and_dropped(procs, t
                 if command is not None and command.time_us == measured.time_us:
                     break
             inputs = sim.advance(command)
-            rows.append((truth.time_us * 1e-6, *truth[1:], 1.0 if inputs.clipped else 0.0))
+            rows.append(truth_row(truth.time_us, truth, inputs))
         for _ in range(3):
             link.send_bytes(heartbeat(mavlink.MAV_STATE_POWEROFF, RunOutcome.COMPLETED), [target])
         assert ap.wait() == 0, ap.stderr()

@@ -139,7 +139,7 @@ class CommandService:
         home_d = v.home.down_m if v.home is not None else 0.0
         lat, lon, alt = cmd.lat, cmd.lon, cmd.alt
         if cmd.frame == M.MAV_FRAME_LOCAL_NED:
-            return (lat, lon, alt if _finite(alt) else math.nan)
+            return _bounded(lat, lon, alt if _finite(alt) else math.nan, home_d)
         if cmd.frame not in (
             M.MAV_FRAME_GLOBAL,
             M.MAV_FRAME_GLOBAL_INT,
@@ -151,8 +151,6 @@ class CommandService:
             if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
                 raise BadArgument(f"latitude/longitude {lat}, {lon} out of range")
             n, e = o.to_local(lat, lon)
-            if max(abs(n), abs(e)) > 20000.0:
-                raise BadArgument("position more than 20 km from home")
         else:
             n = e = math.nan
         if _finite(alt):
@@ -160,7 +158,7 @@ class CommandService:
             d = home_d - alt if relative else o.alt_amsl_m - alt
         else:
             d = math.nan
-        return n, e, d
+        return _bounded(n, e, d, home_d)
 
     def execute(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
         v = self.ep.vehicle
@@ -294,3 +292,17 @@ class CommandService:
             return CommandResult(Result.TEMPORARILY_REJECTED, f"Request message: message {msg_id} has no data yet")
         self._reply(link, peer, msg)
         return ACCEPTED
+
+
+#: How far from home a commanded position may be (horizontally, and in altitude).
+MAX_DISTANCE_M = 20000.0
+MAX_ALTITUDE_M = 10000.0
+
+
+def _bounded(n: float, e: float, d: float, home_d: float) -> tuple[float, float, float]:
+    """The position if it is within reach of home (NaN components are "not given"), else BadArgument."""
+    if (n == n and abs(n) > MAX_DISTANCE_M) or (e == e and abs(e) > MAX_DISTANCE_M):
+        raise BadArgument("position more than 20 km from home")
+    if d == d and abs(d - home_d) > MAX_ALTITUDE_M:
+        raise BadArgument(f"altitude {-(d - home_d):.0f} m relative to home is beyond +-{MAX_ALTITUDE_M:.0f} m")
+    return n, e, d

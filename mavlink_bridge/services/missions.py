@@ -47,6 +47,7 @@ MAX_ITEMS = 1000
 RETRY_S = 1.0
 MAX_RETRIES = 5
 MAX_DISTANCE_M = 20000.0
+MAX_ALTITUDE_M = 10000.0
 INT32_MAX = 2**31 - 1
 
 
@@ -109,6 +110,8 @@ def position(
         raise ItemError(M.MAV_MISSION_UNSUPPORTED_FRAME, f"frame {frame} is not supported")
     if (n == n and abs(n) > MAX_DISTANCE_M) or (e == e and abs(e) > MAX_DISTANCE_M):
         raise ItemError(M.MAV_MISSION_INVALID_PARAM5_X, f"position {n:.0f} m N, {e:.0f} m E is too far from home")
+    if d == d and abs(d - home_d) > MAX_ALTITUDE_M:
+        raise ItemError(M.MAV_MISSION_INVALID_PARAM7, f"altitude {home_d - d:.0f} m relative to home is out of range")
     if not optional and (n != n or e != e or d != d):
         raise ItemError(M.MAV_MISSION_INVALID_PARAM5_X, "position not given")
     return n, e, d
