@@ -18,7 +18,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from vehicle_helpers import Gcs, deg_offset, free_udp_port
+from vehicle_helpers import Gcs, free_udp_port, upload_waypoints
 
 from mavlink_bridge import mavlink as M
 from mavlink_bridge.px4 import AutoSubMode, MainMode
@@ -84,21 +84,7 @@ def test_pymavlink_flies_the_two_process_vehicle(tmp_path: Path) -> None:
             assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan).result == M.MAV_RESULT_ACCEPTED
             gcs.wait("GLOBAL_POSITION_INT", 30, lambda m: m.relative_alt > 2300)
             home = gcs.wait("HOME_POSITION", 5)
-            lat0 = home.latitude * 1e-7
-            wps = []
-            for dn, de in ((4.0, 0.0), (4.0, 4.0)):
-                dlat, dlon = deg_offset(lat0, dn, de)
-                wps.append((int(home.latitude + dlat * 1e7), int(home.longitude + dlon * 1e7)))
-            gcs.mav.mission_count_send(1, 1, len(wps), M.MAV_MISSION_TYPE_MISSION)
-            while True:
-                msg = gcs.wait(["MISSION_REQUEST_INT", "MISSION_ACK"], 10)
-                if msg.get_type() == "MISSION_ACK":
-                    assert msg.type == M.MAV_MISSION_ACCEPTED
-                    break
-                x, y = wps[msg.seq]
-                gcs.mav.mission_item_int_send(1, 1, msg.seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                                              M.MAV_CMD_NAV_WAYPOINT, int(msg.seq == 0), 1, 0, 0.5, 0, nan,
-                                              x, y, 3.0, M.MAV_MISSION_TYPE_MISSION)  # fmt: skip
+            wps = upload_waypoints(gcs, home, [(4.0, 0.0), (4.0, 4.0)])
             ack = gcs.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MainMode.AUTO,
                               AutoSubMode.MISSION)  # fmt: skip
             assert ack.result == M.MAV_RESULT_ACCEPTED

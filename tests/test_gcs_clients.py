@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 import pytest
-from vehicle_helpers import Gcs, deg_offset, free_udp_port, live_vehicle
+from vehicle_helpers import Gcs, deg_offset, free_udp_port, live_vehicle, upload_waypoints
 
 from autopilot.vehicle import FlightMode
 from mavlink_bridge import mavlink as M
@@ -42,21 +42,7 @@ def test_pymavlink_script_flies_mission_and_lands() -> None:
             assert ack.result == M.MAV_RESULT_ACCEPTED
             gcs.wait("GLOBAL_POSITION_INT", 20, lambda m: m.relative_alt > 2300)
             home = gcs.wait("HOME_POSITION", 5)
-            lat0, lon0 = home.latitude * 1e-7, home.longitude * 1e-7
-            wps = []
-            for dn, de in ((5.0, 0.0), (5.0, 5.0)):
-                dlat, dlon = deg_offset(lat0, dn, de)
-                wps.append((int((lat0 + dlat) * 1e7), int((lon0 + dlon) * 1e7)))
-            gcs.mav.mission_count_send(1, 1, len(wps), M.MAV_MISSION_TYPE_MISSION)
-            while True:
-                msg = gcs.wait(["MISSION_REQUEST_INT", "MISSION_ACK"], 5)
-                if msg.get_type() == "MISSION_ACK":
-                    assert msg.type == M.MAV_MISSION_ACCEPTED
-                    break
-                x, y = wps[msg.seq]
-                gcs.mav.mission_item_int_send(1, 1, msg.seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                                              M.MAV_CMD_NAV_WAYPOINT, int(msg.seq == 0), 1, 0, 0.5, 0, nan,
-                                              x, y, 3.0, M.MAV_MISSION_TYPE_MISSION)  # fmt: skip
+            wps = upload_waypoints(gcs, home, [(5.0, 0.0), (5.0, 5.0)])
             ack = gcs.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MainMode.AUTO,
                               AutoSubMode.MISSION)  # fmt: skip
             assert ack.result == M.MAV_RESULT_ACCEPTED

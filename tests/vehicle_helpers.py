@@ -138,3 +138,24 @@ class Gcs:
                     x: int = 0, y: int = 0, z: float = 0, timeout_s: float = 5.0) -> Any:  # fmt: skip
         self.mav.command_int_send(1, 1, frame, cmd, 0, 0, p1, p2, p3, p4, x, y, z)
         return self.wait("COMMAND_ACK", timeout_s, lambda a: a.command == cmd)
+
+
+def upload_waypoints(gcs: Gcs, home: Any, offsets_ne_m: list[tuple[float, float]], alt_m: float = 3.0) -> list:
+    """Upload NAV_WAYPOINTs at (north, east) metre offsets from HOME_POSITION; returns their (lat, lon) e7."""
+    from mavlink_bridge import mavlink as M
+
+    lat0, lon0 = home.latitude * 1e-7, home.longitude * 1e-7
+    wps = []
+    for dn, de in offsets_ne_m:
+        dlat, dlon = deg_offset(lat0, dn, de)
+        wps.append((int((lat0 + dlat) * 1e7), int((lon0 + dlon) * 1e7)))
+    gcs.mav.mission_count_send(1, 1, len(wps), M.MAV_MISSION_TYPE_MISSION)
+    while True:
+        msg = gcs.wait(["MISSION_REQUEST_INT", "MISSION_ACK"], 10)
+        if msg.get_type() == "MISSION_ACK":
+            assert msg.type == M.MAV_MISSION_ACCEPTED
+            return wps
+        x, y = wps[msg.seq]
+        gcs.mav.mission_item_int_send(1, 1, msg.seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT,
+                                      int(msg.seq == 0), 1, 0, 0.5, 0, math.nan, x, y, alt_m,
+                                      M.MAV_MISSION_TYPE_MISSION)  # fmt: skip
