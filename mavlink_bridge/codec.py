@@ -8,6 +8,9 @@ Control path (SITL <-> autopilot), one MAVLink 2 packet per UDP datagram:
   MAV_FRAME_LOCAL_NED: position *and* velocity are NED (world), the
   quaternion is body FRD -> NED built from the Z-Y-X Euler angles, and the
   rates are body-frame omega.  Covariances are unknown (first element NaN).
+  (PX4 sends its twist in MAV_FRAME_BODY_FRD; we keep the velocity in NED,
+  the paper's state, so that it crosses the link without a rotation, and say
+  so with child_frame_id.  The rates are body rates either way.)
 * **command**, autopilot -> SITL: ``HIL_ACTUATOR_CONTROLS``, as PX4 sends to
   its simulators.  ``time_usec`` echoes the state it answers;
   ``controls[i] = omega_i / full_scale_rad_s`` for motors 1..4 (so 0 is a
