@@ -105,6 +105,7 @@ class AutopilotProcess:
         self._last_reply: bytes = b""
         self._last_state: VehicleState | None = None
         self._last_state_wall = time.monotonic()
+        self._backlog: list[tuple[bytes, Address]] = []
         self._svc_offset_s = 0.0
         self._frozen_s = 0.0
         self.framer = codec.FastFramer(AUTOPILOT_SYSID, AUTOPILOT_COMPID)
@@ -152,8 +153,10 @@ class AutopilotProcess:
                 got = link.recv_raw() if sim_sock in ready else None
             elif cfg.clock == "lockstep":
                 got = link.recv_raw_spin(cfg.spin_s)
+            elif self._backlog:
+                got = self._backlog.pop(0)
             else:
-                got = link.recv_raw(wait=True)
+                got = self._newest(link.recv_raw(wait=True))
             if got is not None:
                 try:
                     handled = self._handle(*got)
@@ -185,6 +188,23 @@ class AutopilotProcess:
 
     #: Silence (wall s) after which the services' clock runs on by itself.
     FROZEN_AFTER_S = 0.1
+
+    def _newest(self, got: tuple[bytes, Address] | None) -> tuple[bytes, Address] | None:
+        """Real time: of the states already queued, answer only the newest (the others are stale).
+
+        After a stall the socket may hold a burst of states; a controller that
+        runs on arrival acts on the latest one, as a flight controller would.
+        Other datagrams in the queue are handled in order.
+        """
+        if got is None or codec.frame_msgid(got[0]) != codec.ODOMETRY_ID:
+            return got
+        while (nxt := self.link.recv_raw()) is not None:
+            if codec.frame_msgid(nxt[0]) == codec.ODOMETRY_ID and nxt[1] == got[1]:
+                self.link.stats.stale += 1
+                got = nxt
+            else:
+                self._backlog.append(nxt)  # handled by the loop, in order, after this state
+        return got
 
     def _note_state(self, state: VehicleState) -> None:
         """A new state arrived: the services' clock follows the simulation again, keeping any lead."""

@@ -94,3 +94,38 @@ def test_services_clock_runs_on_when_the_simulator_is_silent(monkeypatch: pytest
     assert proc._now_s() == pytest.approx(7.002)
     now[0] = 102.15  # states flowing again (within the grace period): simulation time plus the lead
     assert proc._now_s() == pytest.approx(7.002)
+
+
+def test_realtime_autopilot_answers_only_the_newest_queued_state() -> None:
+    """After a stall the socket holds a burst: the newest state is answered, other datagrams kept in order."""
+    import socket
+    import time
+
+    from mavlink_bridge import codec
+    from mavlink_bridge.link import UdpLink
+
+    link = UdpLink(("127.0.0.1", 0), 1, 1)
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sender.bind(("127.0.0.1", 0))
+    try:
+        proc = ap_process.AutopilotProcess(
+            None,  # type: ignore[arg-type]  # the flight is not needed to pick the state
+            link,
+            codec.CommandCodec(1000.0),
+            ap_process.AutopilotConfig(clock="realtime"),
+        )
+        framer = codec.FastFramer(1, 158)
+        states = [framer.state(VehicleState(k * 2000, *([0.0] * 12))) for k in range(4)]
+        other = b"junk"
+        for data in (states[0], states[1], other, states[2], states[3]):
+            sender.sendto(data, link.address)
+        time.sleep(0.2)
+        first = link.recv_raw()
+        assert first is not None
+        newest = proc._newest(first)
+        assert newest is not None and newest[0] == states[3]
+        assert link.stats.stale == 3
+        assert [d for d, _ in proc._backlog] == [other]
+    finally:
+        sender.close()
+        link.close()
