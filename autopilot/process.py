@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Protocol
 
 from autopilot.controller import ControlOutput
 from dscquad.log_schema import CONTROL_COLUMNS, control_row
-from dscquad.runtime import StopSignal, save_log
+from dscquad.runtime import StopSignal, save_run_log
 from dscquad.types import Reference, RunOutcome, VehicleState
 from mavlink_bridge import codec
 from mavlink_bridge.link import (
@@ -279,17 +279,7 @@ class AutopilotProcess:
         return False
 
     def save(self, path: Path, result: AutopilotResult) -> None:
-        import numpy as np
-
-        table = np.array(self.rows, dtype=float) if self.rows else np.zeros((0, 1 + len(CONTROL_COLUMNS)))
-        save_log(
-            path,
-            control=table,
-            outcome=np.array(result.outcome.value),
-            detail=np.array(result.detail),
-            stats=np.array([result.stats[k] for k in sorted(result.stats)]),
-            stats_keys=np.array(sorted(result.stats)),
-        )
+        save_run_log(path, "control", self.rows, 1 + len(CONTROL_COLUMNS), result)
 
 
 def _control_row(time_us: int, ref: Reference, out: ControlOutput) -> tuple[float, ...]:

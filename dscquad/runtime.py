@@ -109,3 +109,17 @@ class AtomicFile:
     def discard(self) -> None:
         self.fh.close()
         Path(self._tmp).unlink(missing_ok=True)
+
+
+def save_run_log(path: str | Path, name: str, rows: list[tuple[float, ...]], width: int, result: Any) -> None:
+    """A process's per-step table (``name``) and its result (outcome, detail, stats), atomically."""
+    table = np.array(rows, dtype=float) if rows else np.zeros((0, width))
+    keys = sorted(result.stats)
+    save_log(
+        path,
+        **{name: table},
+        outcome=np.array(result.outcome.value),
+        detail=np.array(result.detail),
+        stats=np.array([result.stats[k] for k in keys]),
+        stats_keys=np.array(keys),
+    )

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dscquad.log_schema import TRUTH_COLUMNS, truth_row
-from dscquad.runtime import AtomicFile, StopSignal, save_log, sleep_until
+from dscquad.runtime import AtomicFile, StopSignal, save_run_log, sleep_until
 from dscquad.types import MotorCommand, RunOutcome, VehicleState
 from mavlink_bridge import codec
 from mavlink_bridge.link import (
@@ -307,17 +307,7 @@ class SitlProcess:
             # else: late by less than max_lag_s; step at once to catch up with the wall clock
 
     def save(self, path: Path, result: SitlResult) -> None:
-        import numpy as np
-
-        table = np.array(self.rows, dtype=float) if self.rows else np.zeros((0, 1 + len(TRUTH_COLUMNS)))
-        save_log(
-            path,
-            truth=table,
-            outcome=np.array(result.outcome.value),
-            detail=np.array(result.detail),
-            stats=np.array([result.stats[k] for k in sorted(result.stats)]),
-            stats_keys=np.array(sorted(result.stats)),
-        )
+        save_run_log(path, "truth", self.rows, 1 + len(TRUTH_COLUMNS), result)
 
 
 def build_parser(prog: str = "dscquad sitl") -> argparse.ArgumentParser:

@@ -109,6 +109,12 @@ def test_mavsdk_flies_the_two_process_vehicle(tmp_path: Path) -> None:
     async def script() -> None:
         drone = mavsdk.System(port=grpc_port)
         await drone.connect(system_address=f"udpin://127.0.0.1:{api}")
+        try:
+            await fly_and_land(drone)
+        finally:
+            drone._stop_mavsdk_server()
+
+    async def fly_and_land(drone) -> None:  # type: ignore[no-untyped-def]
         async for st in drone.core.connection_state():
             if st.is_connected:
                 break
