@@ -317,3 +317,33 @@ def test_vecmath_gives_maths_bits() -> None:
     for name in ("sin", "cos", "tan", "tanh"):
         fn = getattr(math, name)
         assert getattr(vecmath, name)(x).tolist() == [fn(v) for v in x.tolist()], name
+
+
+def _short(sc: Scenario) -> Scenario:
+    return dataclasses.replace(sc, run=dataclasses.replace(sc.run, duration_s=4.0))
+
+
+def _unmodelled(change: str) -> Scenario:
+    """The nominal scenario with one thing the batch twin does not model."""
+    base = _short(load_scenario("nominal"))
+    a = base.actuators
+    if change == "motor lag":
+        return dataclasses.replace(
+            base, actuators=dataclasses.replace(a, motor_time_constant_up_s=0.05, motor_time_constant_down_s=0.05)
+        )
+    if change == "link delay":
+        return dataclasses.replace(base, actuators=dataclasses.replace(a, link_delay_steps=3))
+    return base.with_level("hil")
+
+
+@pytest.mark.parametrize("change", ["motor lag", "link delay", "sensor level"])
+def test_a_run_the_batch_twin_does_not_model_flies_on_the_scalar_path(change: str) -> None:
+    # The batch twin flies the 12 states with ideal motors: a run with lagged or delayed motors, or at sensor
+    # level, must not be flown by it as if those sections were absent (the realism ladder's tau sweeps were).
+    ideal, changed = _task(_short(load_scenario("nominal")), 0), _task(_unmodelled(change), 1)
+    assert batch_key(ideal) is not None and batch_key(changed) is None
+    from missions.sweep.worker import run_tasks
+
+    by_engine = run_tasks([ideal, changed])
+    assert repr(by_engine[1]) == repr(run_one(changed))
+    assert by_engine[1][0]["max_xy_m"] != by_engine[0][0]["max_xy_m"]

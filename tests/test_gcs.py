@@ -188,8 +188,8 @@ def test_malformed_packets_counted_and_dropped(vehicle) -> None:
     port = loop.endpoint.addresses()["gcs"][1]
     good = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0)
     packed = good.pack(M.MAVLink(None, 255, 190))
-    junk = [b"\x00\x01\x02garbage", packed[:-3], bytes([0xFD, 9, 0xFF]) + b"\x00" * 20, bytearray(packed)]
-    junk[3][-1] ^= 0xFF  # bad CRC
+    bad_crc = bytes(packed[:-1]) + bytes([packed[-1] ^ 0xFF])
+    junk = [b"\x00\x01\x02garbage", packed[:-3], bytes([0xFD, 9, 0xFF]) + b"\x00" * 20, bad_crc]
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         for j in junk:
             s.sendto(bytes(j), ("127.0.0.1", port))

@@ -56,6 +56,10 @@ def test_the_ladder_writes_a_report_with_a_row_and_a_finding_per_rung_and_its_sw
         assert sorted(float(row["gains.tau_s"]) for row in rows) == pytest.approx([0.001, 0.0316227766, 1.0])
     gps = next(r for r in ladder.results if r.rung.key == "4b-gps")
     assert gps.breaks and "BREAKS the paper's gains" in md  # metres of GPS error: a finding, not a failure
+    # The sweep flies the rung it is for: every tau of the GPS rung carries the GPS's error (the state-level
+    # rung's best is millimetres), so no tau repairs it.
+    assert gps.sweep is not None and gps.sweep.max_xy_m
+    assert min(m for m in gps.sweep.max_xy_m if m is not None) > 0.1
     for name in ("realism-tracking", "realism-estimation", "realism-tau"):
         assert (folder / "figures" / f"{name}.png").stat().st_size > 10_000
     assert "data:image/png;base64," in (folder / "report.html").read_text()

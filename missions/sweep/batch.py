@@ -19,10 +19,12 @@ without storing the series:
 
 Runs share a batch when they share the step, the duration, the start time, the
 trace rate and the reference (:func:`batch_key`): every run of one sweep does.
-Anything else (a reference of a kind the batch does not know to be pure, or a
-controller other than the DSC cascade, which is all the batch twin flies)
-flies on the scalar path.  A vehicle whose run ends early (the model diverges, or the
-scalar code would raise) leaves the batch at that step with the row the scalar
+Anything else flies on the scalar path: a reference of a kind the batch does not
+know to be pure, a controller other than the DSC cascade (all the batch twin
+flies), a sensor-level run (IMU, position source and estimator) or lagged or
+delayed motors (``[actuators]``), which the batch twin does not model.  A
+vehicle whose run ends early (the model diverges, or the scalar code would
+raise) leaves the batch at that step with the row the scalar
 path gives; the others go on.
 """
 
@@ -56,6 +58,8 @@ def batch_key(task: RunTask) -> tuple[Any, ...] | None:
     sc = task.scenario
     if not sc.controller.is_dsc or not isinstance(sc.reference, PURE_REFERENCES):
         return None  # the batch twin is the DSC cascade's; any other controller flies on the scalar path
+    if sc.sensors.hil or not sc.actuators.ideal:
+        return None  # the batch twin flies on the 12 states with the paper's ideal motors
     return (sc.run.dt_s, sc.steps, sc.initial.to_state().time_us, task.trace_every)
 
 
