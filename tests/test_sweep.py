@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import os
 import shutil
@@ -328,3 +329,32 @@ def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main([str(bad), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "plant.mass_scale" in err and "expected a number in [0.1, 10]" in err
+
+
+def test_an_actuator_axis_flies_as_the_scenario_with_that_actuators_table(tmp_path: Path) -> None:
+    from missions.scenario import load_scenario
+    from missions.sweep.worker import run_one, run_tasks
+
+    spec = loads_spec(
+        '[sweep]\nname="act"\nbase="nominal"\n[fixed]\nscenario.duration_s=4.0\nactuators.link_delay_steps=2\n'
+        '[[axis]]\nparam="actuators.motor_time_constant_s"\nvalues=[0.0, 0.025]'
+    )
+    ideal_motors, lagged = spec.runs
+    assert lagged.scenario.actuators.motor_time_constant_up_s == lagged.scenario.actuators.motor_time_constant_down_s
+    by_hand = tmp_path / "lagged.toml"
+    nominal = (REPO / "missions/scenarios/nominal.toml").read_text()
+    assert "duration_s = 20.0" in nominal
+    by_hand.write_text(
+        nominal.replace("duration_s = 20.0", "duration_s = 4.0")
+        + "\n[actuators]\nmotor_time_constant_up_s = 0.025\nmotor_time_constant_down_s = 0.025\nlink_delay_steps = 2\n"
+    )
+    results = run_tasks(spec.runs)
+    assert repr(results[1]) == repr(run_one(dataclasses.replace(lagged, scenario=load_scenario(by_hand))))
+    assert results[0][0]["max_xy_m"] != results[1][0]["max_xy_m"]  # the lag is felt
+    with pytest.raises(SweepSpecError, match="actuators.link_delay_steps.*expected an integer in \\[0, 50\\]"):
+        loads_spec('[sweep]\nname="a"\nbase="nominal"\n[[axis]]\nparam="actuators.link_delay_steps"\nvalues=[0, 51]')
+    with pytest.raises(SweepSpecError, match="set the same thing"):
+        loads_spec(
+            '[sweep]\nname="a"\nbase="nominal"\n[fixed]\nactuators.motor_time_constant_up_s=0.01\n'
+            '[[axis]]\nparam="actuators.motor_time_constant_s"\nvalues=[0.0, 0.02]'
+        )

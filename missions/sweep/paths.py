@@ -12,7 +12,9 @@ campaigns one axis instead of two:
   offset in polar form, same angle convention;
 * ``noise.scale``: every noise SD of the base scenario times this factor;
 * ``gains.tau_s``: tau_theta and tau_phi together; ``gains.xy.*`` sets the X
-  and Y axis gains together, ``gains.attitude.*`` the roll and pitch ones.
+  and Y axis gains together, ``gains.attitude.*`` the roll and pitch ones;
+* ``actuators.motor_time_constant_s``: the motor lag's rising and falling time
+  constants together (``[actuators]``, docs/sensor_level.md).
 
 :func:`apply` builds the varied scenario through ``dataclasses.replace``, so
 every range the scenario dataclasses declare is checked again.
@@ -29,6 +31,7 @@ from typing import Any
 from autopilot.control.dsc import AxisGains, DscGains
 from dscquad.parameters import ParamError
 from missions.scenario import InitialState, PlantUncertainty, RunSettings, Scenario
+from sitl.esc import MAX_LINK_DELAY_STEPS, ActuatorParams
 from sitl.sensors import NoiseParams
 from sitl.wind import WIND_KINDS, WindParams
 
@@ -145,6 +148,20 @@ def _registry() -> dict[str, ParamInfo]:
         add(_from_field(f"gains.{name}", DscGains, name))
     tau = _from_field("gains.tau_s", DscGains, "tau_theta_s")
     add(dataclasses.replace(tau, doc="DSC time constant: tau_theta and tau_phi together (eq. 9)"))
+    for name in ("motor_time_constant_up_s", "motor_time_constant_down_s"):
+        add(_from_field(f"actuators.{name}", ActuatorParams, name))
+    lag = _from_field("actuators.motor_time_constant_s", ActuatorParams, "motor_time_constant_up_s")
+    add(dataclasses.replace(lag, doc="motor lag time constant, rising and falling together (0: the ideal motor)"))
+    add(
+        ParamInfo(
+            "actuators.link_delay_steps",
+            INT,
+            "steps",
+            0,
+            MAX_LINK_DELAY_STEPS,
+            "control-link delay: the command of step k is applied at step k + d",
+        )
+    )
     return reg
 
 
@@ -156,6 +173,10 @@ _CONFLICTS = (
     ({"initial.offset_m", "initial.offset_direction_deg"}, {"initial.north_m", "initial.east_m"}),
     ({"noise.scale"}, set(f"noise.{n}" for n in _NOISE_SDS)),
     ({"gains.tau_s"}, {"gains.tau_theta_s", "gains.tau_phi_s"}),
+    (
+        {"actuators.motor_time_constant_s"},
+        {"actuators.motor_time_constant_up_s", "actuators.motor_time_constant_down_s"},
+    ),
 )
 
 
@@ -210,6 +231,8 @@ def apply(base: Scenario, values: Mapping[str, Any]) -> Scenario:
         sc = dataclasses.replace(sc, initial=_initial(sc.initial, sections["initial"]))
     if "gains" in sections:
         sc = dataclasses.replace(sc, gains=_gains(sc.gains, sections["gains"]))
+    if "actuators" in sections:
+        sc = dataclasses.replace(sc, actuators=_actuators(sc.actuators, sections["actuators"]))
     return sc
 
 
@@ -242,6 +265,14 @@ def _initial(init: InitialState, ch: dict[str, Any]) -> InitialState:
     if off is not None or direction is not None:
         ch["north_m"], ch["east_m"] = _polar(init.north_m, init.east_m, off, direction)
     return dataclasses.replace(init, **ch)
+
+
+def _actuators(a: ActuatorParams, ch: dict[str, Any]) -> ActuatorParams:
+    ch = dict(ch)
+    both = ch.pop("motor_time_constant_s", None)
+    if both is not None:
+        ch["motor_time_constant_up_s"] = ch["motor_time_constant_down_s"] = both
+    return dataclasses.replace(a, **ch)
 
 
 def _gains(g: DscGains, ch: dict[str, Any]) -> DscGains:
@@ -277,6 +308,9 @@ def base_value(base: Scenario, path: str) -> Any:
         return getattr(w, rest)
     if section == "noise":
         return 1.0 if rest == "scale" else getattr(base.noise, rest)
+    if section == "actuators":
+        a = base.actuators
+        return a.motor_time_constant_up_s if rest == "motor_time_constant_s" else getattr(a, rest)
     if section == "initial":
         i = base.initial
         if rest == "offset_m":
