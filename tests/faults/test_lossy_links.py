@@ -8,14 +8,19 @@ from __future__ import annotations
 
 import asyncio
 import math
+from collections.abc import Awaitable, Callable
 
 import pytest
 from vehicle_helpers import deg_offset, free_udp_port, live_vehicle
 
 from faults.proxy import Faults, LossyProxy
+from mavlink_bridge.services.missions import PROTOCOL_TIMEOUT_S
 from missions.api import Drone, Land, LandedState, Waypoint
 
 pytestmark = pytest.mark.slow
+
+#: How many times the MAVSDK script calls an action or an upload that timed out (each call is MAVSDK's 3 tries).
+MAVSDK_ATTEMPTS = 5
 
 #: (loss each way, seed): the campaign of docs/reliability.md.
 CAMPAIGN = [(0.05, 1), (0.20, 2), (0.20, 3), (0.20, 4)]
@@ -54,6 +59,22 @@ def test_mavsdk_flies_a_mission_through_a_lossy_link(loss: float) -> None:
     client, grpc_port = free_udp_port(), free_udp_port()
     log: list[str] = []
 
+    async def again_on_timeout(what: str, call: Callable[[], Awaitable[object]], pause_s: float = 0.0) -> None:
+        # MAVSDK sends a command three times, 0.5 s apart, then gives up with TIMEOUT: at 20 % loss each way a
+        # round trip fails 36 % of the time, so about 1 command in 21 times out however the vehicle behaves.
+        # A script for a lossy link calls again, as this one does (the vehicle answers a repeat as the first);
+        # an upload again after the vehicle has dropped the stale one (as PX4, it refuses a second MISSION_COUNT
+        # in the middle of a transfer, and times the transfer out after PROTOCOL_TIMEOUT_S).
+        for attempt in range(1, MAVSDK_ATTEMPTS + 1):
+            try:
+                await call()
+                return
+            except (mavsdk.action.ActionError, mavsdk.mission.MissionError) as exc:
+                if not str(exc).startswith("TIMEOUT") or attempt == MAVSDK_ATTEMPTS:
+                    raise
+                log.append(f"{what} timed out, called again")
+                await asyncio.sleep(pause_s)
+
     async def fly() -> None:
         drone = mavsdk.System(port=grpc_port)
         await drone.connect(system_address=f"udpin://127.0.0.1:{client}")
@@ -64,8 +85,8 @@ def test_mavsdk_flies_a_mission_through_a_lossy_link(loss: float) -> None:
             async for health in drone.telemetry.health():
                 if health.is_global_position_ok and health.is_home_position_ok and health.is_armable:
                     break
-            await drone.action.arm()
-            await drone.action.takeoff()
+            await again_on_timeout("arm", drone.action.arm)
+            await again_on_timeout("takeoff", drone.action.takeoff)
             async for pos in drone.telemetry.position():
                 if pos.relative_altitude_m > 2.2:
                     break
@@ -81,14 +102,15 @@ def test_mavsdk_flies_a_mission_through_a_lossy_link(loss: float) -> None:
                 items.append(MissionItem(home.latitude_deg + dlat, home.longitude_deg + dlon, 3.0, 2.0, False,
                                          math.nan, math.nan, MissionItem.CameraAction.NONE, math.nan, math.nan,
                                          math.nan, math.nan, math.nan, MissionItem.VehicleAction.NONE))  # fmt: skip
-            await drone.mission.upload_mission(MissionPlan(items))
+            plan = MissionPlan(items)
+            await again_on_timeout("upload", lambda: drone.mission.upload_mission(plan), PROTOCOL_TIMEOUT_S + 1)
             log.append("uploaded")
-            await drone.mission.start_mission()
+            await again_on_timeout("start", drone.mission.start_mission)
             async for progress in drone.mission.mission_progress():
                 if progress.current == progress.total == 2:
                     break
             log.append("mission finished")
-            await drone.action.land()
+            await again_on_timeout("land", drone.action.land)
             async for armed in drone.telemetry.armed():
                 if not armed:
                     break
@@ -101,6 +123,6 @@ def test_mavsdk_flies_a_mission_through_a_lossy_link(loss: float) -> None:
             asyncio.run(asyncio.wait_for(fly(), 180))
         except TimeoutError:
             pytest.fail(f"MAVSDK flight at {loss:.0%} loss timed out after {log}")
-        print(f"MAVSDK through {loss:.0%} loss, seed 7: {proxy.stats}")
+        print(f"MAVSDK through {loss:.0%} loss, seed 7: {proxy.stats}; {log}")
         assert log[-1] == "landed and disarmed"
         assert proxy.stats.to_client.dropped > 0 and proxy.stats.to_vehicle.dropped > 0
