@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dscquad.log_schema import COLUMNS, TRUTH_COLUMNS, truth_row
+from dscquad.log_schema import COLUMNS, CONTROL_COLUMNS, ESTIMATE_COLUMNS, TRUTH_COLUMNS, truth_row
 from dscquad.types import MotorCommand, RunOutcome, VehicleState
 from mavlink_bridge import codec, mavlink, mavutil
 from mavlink_bridge.link import AUTOPILOT_COMPID, AUTOPILOT_SYSID, SIM_COMPID, SIM_PORT, SIM_SYSID, UdpLink
@@ -805,15 +805,20 @@ def test_tlog_is_readable_by_pymavlink_with_one_odometry_per_step(tmp_path, monk
 
 
 @pytest.mark.slow
-def test_realtime_run_completes(procs, tmp_path):
+@pytest.mark.parametrize("level", ["state", "hil"])
+def test_realtime_run_completes(procs, tmp_path, level):
+    # At sensor level too: HIL_SENSOR at the wall clock's pace, the estimator in the loop, no lockstep.
     port = free_udp_port()
-    ap, sitl = start_pair(procs, tmp_path, port, sitl_args=["--duration", 2.0], clock="realtime")
+    lv = ["--sensors", level]
+    ap, sitl = start_pair(procs, tmp_path, port, sitl_args=["--duration", 2.0, *lv], ap_args=lv, clock="realtime")
     assert sitl.wait() == 0, sitl.stderr()
     assert ap.wait() == 0, ap.stderr()
     s, a = load_log(tmp_path / "sitl.npz"), load_log(tmp_path / "autopilot.npz")
     assert s["outcome"] == a["outcome"] == "completed"
     assert s["truth"].shape == (1000, N_TRUTH)
     assert s["stats"]["received"] > 0 and a["control"].shape[0] > 0
+    estimated = a["control"].shape[1] == 1 + len(CONTROL_COLUMNS) + len(ESTIMATE_COLUMNS)
+    assert estimated == (level == "hil")  # the autopilot flew its estimate at sensor level, the states otherwise
     # One step late, as on hardware: close to the lockstep answer, not equal (loose bound).
     ref = in_process("nominal", 2.0, f32=False)
     assert np.max(np.abs(s["truth"][:, 1:4] - ref[:, 1:4])) < 0.5
