@@ -12,7 +12,8 @@ import pytest
 from dscquad.tomlfile import dumps, parse_toml
 from dscquad.types import SensorLevel
 from missions.replay.flights import in_process_transport
-from missions.replay.realism import LINK_DELAY_STEPS, MOTOR_LAG, RUNGS, run_ladder, rung_documents
+from missions.replay.realism import run_ladder
+from missions.replay.realism_rungs import LINK_DELAY_STEPS, MOTOR_LAG, RUNGS, rung_documents
 from missions.scenario import load_scenario, parse
 from sitl.sensor_suite import PositionSource
 

@@ -1,0 +1,198 @@
+"""The realism ladder's rungs (each a scenario document that adds one thing to the rung below) and their results.
+
+docs/sensor_level.md tells what each rung adds and where its defaults come from;
+:mod:`missions.replay.realism` flies them.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from missions.metrics import WINDOW_START_S
+from missions.replay.runs import ScenarioRun
+from missions.scenario import load_scenario
+from sitl.actuators import MotorLagParams
+from sitl.gnss import RtkParams
+from sitl.mocap import MocapParams
+
+REALISM_DIR = "realism"
+BASES = ("nominal", "noise")
+
+#: The motor lag of rung 2 on: PX4's Gazebo x500 (sitl.actuators.MotorLagParams, docs/sensors.md).
+MOTOR_LAG = MotorLagParams()
+#: The control-link delay of rung 5 (chosen, docs/sensor_level.md): one 400 Hz PWM frame (2.5 ms, PX4's
+#: default PWM_MAIN_RATE) plus the ESC's input stage, rounded up to whole 2 ms steps.
+LINK_DELAY_STEPS = 2
+#: The estimator's measurement floors for the precise sources, as a PX4 user lowers EKF2_EVP_NOISE and
+#: EKF2_GPS_P_NOISE for them (EKF2's defaults, 0.1 m and 0.5 m, are for vision odometry and plain GPS): the
+#: source's own 1-sigma error (docs/sensors.md), so that the filter weighs each fix by what the source reports.
+MOCAP_FLOOR_M = MocapParams().position_noise_sd_m
+RTK_FLOOR_M = RtkParams().horizontal_error_sd_m
+#: The tau sweep's range, log-spaced: with 13 values (the default) a quarter decade apart, the paper's
+#: tau = 0.1 s is one of them; missions/sweeps/tau.toml starts at 1 ms too.
+TAU_RANGE_S = (0.001, 1.0)
+#: A sweep run whose error exceeds this after 3 s is counted diverged (flown away, not merely GPS-sized).
+SWEEP_DIVERGED_M = 5.0
+
+
+@dataclass(frozen=True)
+class Rung:
+    key: str
+    title: str
+    adds: str
+    on: str | None
+    """The rung this one adds to (None: the base scenario)."""
+    branch: bool = False
+    """A side branch: the next rung does not build on it."""
+
+
+RUNGS: tuple[Rung, ...] = (
+    Rung("1-state", "ideal state", "the paper's run: the 12 states each step (state level)", None),
+    Rung(
+        "2-motor-lag",
+        "+ motor lag",
+        f"first-order motors, tau {MOTOR_LAG.time_constant_up_s * 1e3:g} ms up / "
+        f"{MOTOR_LAG.time_constant_down_s * 1e3:g} ms down (PX4 Gazebo x500)",
+        "1-state",
+    ),
+    Rung(
+        "3-mocap",
+        "+ IMU, estimator, motion capture",
+        "sensor level: 500 Hz IMU, 50 Hz baro, 20 Hz mag, 100 Hz motion capture 10 ms late; the cascade flies "
+        f"the EKF's estimate (vision floor {MOCAP_FLOOR_M * 1e3:g} mm)",
+        "2-motor-lag",
+    ),
+    Rung(
+        "4-rtk",
+        "RTK instead of motion capture",
+        f"10 Hz RTK fixes 50 ms late, 1 cm (GNSS floor {RTK_FLOOR_M * 1e2:g} cm)",
+        "3-mocap",
+    ),
+    Rung(
+        "4b-gps",
+        "GPS instead of RTK (side branch)",
+        "5 Hz GPS fixes 120 ms late, 1 m / 2 m Gauss-Markov error (EKF2's floors)",
+        "4-rtk",
+        branch=True,
+    ),
+    Rung(
+        "5-link-delay",
+        "+ control-link delay (on RTK)",
+        f"the command of step k applied at step k + {LINK_DELAY_STEPS} ({LINK_DELAY_STEPS * 2} ms)",
+        "4-rtk",
+    ),
+)
+
+
+def _set(doc: dict[str, Any], section: str, **values: Any) -> None:
+    doc.setdefault(section, {}).update(values)
+
+
+def rung_documents(base: str) -> list[tuple[Rung, dict[str, Any]]]:
+    """The scenario document of every rung for the built-in scenario ``base`` (the paper's file, then additions)."""
+    sc = load_scenario(base)
+    docs: dict[str, dict[str, Any]] = {}
+    out = []
+    for rung in RUNGS:
+        doc = copy.deepcopy(docs[rung.on] if rung.on else sc.raw)
+        if rung.key == "2-motor-lag":
+            _set(
+                doc,
+                "actuators",
+                motor_time_constant_up_s=MOTOR_LAG.time_constant_up_s,
+                motor_time_constant_down_s=MOTOR_LAG.time_constant_down_s,
+            )
+        elif rung.key == "3-mocap":
+            doc.pop("noise", None)  # state-level noise; at sensor level the sensors' own errors (noise_free or not)
+            sensors: dict[str, Any] = {"level": "hil", "position_source": "mocap"}
+            if not sc.noise.enabled:
+                sensors["noise_free"] = True
+            doc["sensors"] = sensors
+            _set(doc, "estimator", vision_position_noise_m=MOCAP_FLOOR_M)
+        elif rung.key == "4-rtk":
+            doc["sensors"]["position_source"] = "rtk"
+            doc["estimator"] = {"gnss_position_noise_m": RTK_FLOOR_M}
+        elif rung.key == "4b-gps":
+            doc["sensors"]["position_source"] = "gps"
+            doc.pop("estimator", None)
+        elif rung.key == "5-link-delay":
+            _set(doc, "actuators", link_delay_steps=LINK_DELAY_STEPS)
+        name = f"{base}-{rung.key}"
+        doc["scenario"] = {
+            **doc["scenario"],
+            "name": name,
+            "description": f"{base}, realism rung {rung.key}: {rung.title}",
+        }
+        docs[rung.key] = doc
+        out.append((rung, doc))
+    return out
+
+
+# ------------------------------------------------------------------------------------------- results
+@dataclass
+class TauSweep:
+    spec_path: str
+    taus: list[float] = field(default_factory=list)
+    max_xy_m: list[float | None] = field(default_factory=list)
+    rms_xy_m: list[float | None] = field(default_factory=list)
+    outcomes: list[str] = field(default_factory=list)
+    error: str = ""
+
+    def best(self) -> tuple[float, float, float] | None:
+        """(tau, max |e_xy|, RMS |e_xy|) of the completed run with the smallest largest |e_X|, |e_Y| (the
+        quantity that decides whether a rung breaks)."""
+        cands = [
+            (m, r, t)
+            for t, m, r, o in zip(self.taus, self.max_xy_m, self.rms_xy_m, self.outcomes)
+            if o == "completed" and m is not None and r is not None
+        ]
+        if not cands:
+            return None
+        m, r, t = min(cands)
+        return t, m, r
+
+
+@dataclass
+class RungResult:
+    base: str
+    rung: Rung
+    run: ScenarioRun
+    sweep: TauSweep | None = None
+    threshold_m: float = math.nan
+
+    @property
+    def key(self) -> str:
+        return f"{self.base}-{self.rung.key}"
+
+    def horizontal_error(self) -> np.ndarray:
+        r = self.run
+        return np.hypot(r.col("x") - r.col("x_d"), r.col("y") - r.col("y_d"))
+
+    def window(self) -> np.ndarray:
+        return self.run.col("t") >= WINDOW_START_S - 1e-9
+
+    def max_xy_m(self) -> float:
+        r, w = self.run, self.window()
+        return float(max(np.max(np.abs((r.col(a) - r.col(f"{a}_d"))[w])) for a in ("x", "y")))
+
+    def rms_xy_m(self) -> float:
+        e = self.horizontal_error()[self.window()]
+        return float(np.sqrt(np.mean(e**2)))
+
+    def oscillation_hz(self) -> float:
+        """The dominant frequency of the roll force U2 over the metrics window (the attitude loop's)."""
+        u2 = self.run.col("u2")[self.window()]
+        dt = float(np.median(np.diff(self.run.col("t"))))
+        spectrum = np.abs(np.fft.rfft(u2 - np.mean(u2)))
+        freqs = np.fft.rfftfreq(u2.size, dt)
+        low = int(np.searchsorted(freqs, 1.0))  # above the trajectory's own 1 rad/s
+        return float(freqs[low + int(np.argmax(spectrum[low:]))])
+
+    @property
+    def breaks(self) -> bool:
+        return not self.run.ok or self.max_xy_m() > self.threshold_m
