@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import signal
 import sys
 import tempfile
@@ -132,6 +133,69 @@ def die_with_parent() -> Callable[[], None] | None:
     cleanly, as on Ctrl-C.  None (nothing to do) where the platform has no such call.
     """
     return _pdeathsig()
+
+
+#: A launcher's temporary folder: ``$TMPDIR/dscquad-<its pid>-<random>``.
+RUN_FOLDER_PREFIX = "dscquad-"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # someone else's process
+    return True
+
+
+def clear_dead_run_folders(tmp_dir: str | Path | None = None) -> list[Path]:
+    """Remove the temporary folders of launchers that are gone (SIGKILL runs no clean-up); the ones removed.
+
+    Only this user's ``dscquad-<pid>-*`` folders whose pid is no longer running are removed: a live
+    launcher's folder (or a reused pid's) is kept, and nothing else in ``tmp_dir`` is touched.
+
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> (d / "dscquad-999999999-x").mkdir(); (d / "dscquad-fixed-ports.lock").touch()
+    >>> [p.name for p in clear_dead_run_folders(d)], sorted(p.name for p in d.iterdir())
+    (['dscquad-999999999-x'], ['dscquad-fixed-ports.lock'])
+    """
+    root = Path(tmp_dir if tmp_dir is not None else tempfile.gettempdir())
+    removed: list[Path] = []
+    try:
+        entries = list(root.iterdir())
+    except OSError:
+        return removed
+    uid = os.getuid()
+    for entry in entries:
+        name = entry.name
+        if not name.startswith(RUN_FOLDER_PREFIX):
+            continue
+        pid_text = name[len(RUN_FOLDER_PREFIX) :].split("-", 1)[0]
+        if not pid_text.isdigit() or "-" not in name[len(RUN_FOLDER_PREFIX) :]:
+            continue
+        try:
+            st = entry.lstat()
+        except OSError:
+            continue
+        if not entry.is_dir() or entry.is_symlink() or st.st_uid != uid or _pid_alive(int(pid_text)):
+            continue
+        shutil.rmtree(entry, ignore_errors=True)
+        removed.append(entry)
+    return removed
+
+
+@contextlib.contextmanager
+def run_folder() -> Iterator[Path]:
+    """A launcher's temporary folder, named for its pid and removed on the way out.
+
+    A launcher killed by SIGKILL cannot remove its folder; the next launcher does
+    (:func:`clear_dead_run_folders`), so folders do not pile up.
+    """
+    clear_dead_run_folders()
+    with tempfile.TemporaryDirectory(prefix=f"{RUN_FOLDER_PREFIX}{os.getpid()}-") as tmp:
+        yield Path(tmp)
 
 
 def sleep_until(deadline: float, clock: Any = time.perf_counter) -> None:

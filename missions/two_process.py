@@ -17,14 +17,13 @@ import signal
 import socket
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
 from dscquad.log_schema import COLUMNS, CONTROL_COLUMNS, ESTIMATE_COLUMNS, HIL_COLUMNS, TRUTH_COLUMNS
-from dscquad.runtime import die_with_parent
+from dscquad.runtime import die_with_parent, run_folder
 from dscquad.types import RunOutcome
 from missions.record import RunRecord
 from missions.scenario import Scenario
@@ -129,8 +128,8 @@ def run_two_process(
     while sitl_port is None or sitl_port == port:
         sitl_port = free_udp_port()
     budget = wall_timeout_s if wall_timeout_s is not None else 60.0 + 2.0 * scenario.run.duration_s
-    with tempfile.TemporaryDirectory(prefix="dscquad-") as tmp:
-        sitl_log, ap_log = Path(tmp) / "sitl.npz", Path(tmp) / "autopilot.npz"
+    with run_folder() as tmp:
+        sitl_log, ap_log = tmp / "sitl.npz", tmp / "autopilot.npz"
         common = [scenario.source, "--port", str(port), "--timeout", str(timeout_s), "--sensors", scenario.level]
         common += ["--duration", repr(scenario.run.duration_s)]
         ap_cmd = [sys.executable, "-m", "autopilot", scenario.source, "--port", str(port)]
@@ -143,7 +142,7 @@ def run_two_process(
         if tlog_path is not None:
             sitl_cmd += ["--tlog", str(tlog_path)]
         sitl_cmd += extra_sitl_args or []
-        ap_out, sitl_out = Path(tmp) / "autopilot.stderr", Path(tmp) / "sitl.stderr"
+        ap_out, sitl_out = tmp / "autopilot.stderr", tmp / "sitl.stderr"
         preexec = die_with_parent()
         with open(ap_out, "wb") as ap_fh, open(sitl_out, "wb") as sitl_fh:
             ap = subprocess.Popen(

@@ -11,6 +11,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -133,6 +134,33 @@ def test_a_killed_launcher_takes_its_children_with_it(tmp_path: Path) -> None:
         if launcher.poll() is None:
             launcher.kill()
     wait_until(lambda: not processes_mentioning(marker), 15, "the orphaned children to stop")
+    # SIGKILL ran no clean-up: the folder, named for the dead launcher, is left; the next launcher clears it.
+    left = [p.name for p in tmp_path.iterdir() if p.name.startswith(f"dscquad-{launcher.pid}-")]
+    assert len(left) == 1 and (tmp_path / left[0]).is_dir()
+
+
+def test_the_next_launcher_clears_the_folders_of_dead_launchers_and_only_those(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    gone = subprocess.Popen(["true"])
+    gone.wait()
+    dead = tmp_path / f"dscquad-{gone.pid}-abc123"
+    (dead / "sub").mkdir(parents=True)
+    (dead / "sub" / "sitl.npz").write_bytes(b"x" * 1000)
+    alive = tmp_path / f"dscquad-{os.getpid()}-def456"  # a running launcher's (this one's)
+    alive.mkdir()
+    others = [tmp_path / "dscquad-fixed-ports.lock", tmp_path / "dscquad-notapid-x", tmp_path / "other-1-x"]
+    others[0].touch()
+    others[1].mkdir()
+    others[2].mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    sc = load_scenario(scenario_file(tmp_path, name="short", duration_s=1.0))
+    assert run_two_process(sc).outcome is RunOutcome.COMPLETED
+    assert not dead.exists()
+    assert alive.is_dir() and all(p.exists() for p in others)
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith("dscquad-")) == sorted(
+        [alive.name, others[0].name, others[1].name]
+    )  # and the run's own folder is gone
 
 
 def test_an_in_process_run_hands_its_rows_on_block_by_block_and_the_csv_is_the_same(tmp_path: Path) -> None:
