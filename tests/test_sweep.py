@@ -358,3 +358,62 @@ def test_an_actuator_axis_flies_as_the_scenario_with_that_actuators_table(tmp_pa
             '[sweep]\nname="a"\nbase="nominal"\n[fixed]\nactuators.motor_time_constant_up_s=0.01\n'
             '[[axis]]\nparam="actuators.motor_time_constant_s"\nvalues=[0.0, 0.02]'
         )
+
+
+def _hil_base(folder: Path, extra: str = "") -> Path:
+    nominal = (REPO / "missions/scenarios/nominal.toml").read_text()
+    path = folder / "hil-rtk.toml"
+    path.write_text(
+        nominal.replace("duration_s = 20.0", "duration_s = 4.0")
+        + '\n[sensors]\nlevel = "hil"\nposition_source = "rtk"\n'
+        + extra
+    )
+    return path
+
+
+def test_a_sensor_axis_flies_as_the_scenario_whose_sensor_table_says_the_same(tmp_path: Path) -> None:
+    from missions.scenario import load_scenario
+    from missions.sweep.worker import run_one, run_tasks
+
+    _hil_base(tmp_path)
+    spec = loads_spec(
+        '[sweep]\nname="rtk"\nbase="hil-rtk.toml"\n[fixed]\nestimator.gnss_position_noise_m=0.01\n'
+        '[[axis]]\nparam="sensors.rtk.horizontal_error_sd_m"\nvalues=[0.01, 0.3]',
+        base_dir=tmp_path,
+    )
+    precise, rough = spec.runs
+    assert rough.scenario.sensors.suite.rtk.horizontal_error_sd_m == 0.3
+    assert rough.scenario.estimator.gnss_position_noise_m == 0.01
+    (tmp_path / "hand").mkdir()
+    by_hand = _hil_base(
+        tmp_path / "hand", "[sensors.rtk]\nhorizontal_error_sd_m = 0.3\n[estimator]\ngnss_position_noise_m = 0.01\n"
+    )
+    results = run_tasks(spec.runs)
+    assert repr(results[1]) == repr(run_one(dataclasses.replace(rough, scenario=load_scenario(by_hand))))
+    assert results[1][0]["max_xy_m"] > 3 * results[0][0]["max_xy_m"]  # a 30 cm RTK error is flown on
+
+
+@pytest.mark.parametrize(
+    "axis",
+    [
+        'param="sensors.rtk.horizontal_error_sd_m"\nvalues=[0.01, 0.02]',
+        'param="estimator.baro_gate_sd"\nvalues=[3.0, 5.0]',
+    ],
+)
+def test_a_sensor_path_on_a_state_level_base_is_refused(axis: str) -> None:
+    with pytest.raises(SweepSpecError, match="used only at sensor level but the base scenario flies at the state"):
+        loads_spec(f'[sweep]\nname="a"\nbase="nominal"\n[[axis]]\n{axis}')
+
+
+@pytest.mark.parametrize(
+    ("axis", "says"),
+    [
+        ('param="sensors.imu.rate_hz"\nvalues=[250.0, 1000.0]', "imu rate_hz = 1000: expected at most the step rate"),
+        ('param="sensors.position_source"\nvalues=["gps", "lidar"]', "expected one of \\['gps', 'rtk', 'mocap'\\]"),
+        ('param="sensors.gps.latency_s"\nvalues=[0.1, -1.0]', "sensors.gps.latency_s.*expected a number in"),
+    ],
+)
+def test_a_bad_sensor_value_is_refused_naming_it(tmp_path: Path, axis: str, says: str) -> None:
+    _hil_base(tmp_path)
+    with pytest.raises(SweepSpecError, match=says):
+        loads_spec(f'[sweep]\nname="a"\nbase="hil-rtk.toml"\n[[axis]]\n{axis}', base_dir=tmp_path)

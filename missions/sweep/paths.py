@@ -16,6 +16,11 @@ campaigns one axis instead of two:
 * ``actuators.motor_time_constant_s``: the motor lag's rising and falling time
   constants together (``[actuators]``, docs/sensor_level.md).
 
+At sensor level (a base scenario with ``[sensors] level = "hil"``) the sensors
+and the estimator are paths too: ``sensors.position_source``,
+``sensors.<imu|gps|rtk|mocap|baro|mag>.<key>`` and ``estimator.<key>``, in the
+words of the scenario file's ``[sensors.*]`` and ``[estimator]`` tables.
+
 :func:`apply` builds the varied scenario through ``dataclasses.replace``, so
 every range the scenario dataclasses declare is checked again.
 """
@@ -23,15 +28,18 @@ every range the scenario dataclasses declare is checked again.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from autopilot.control.dsc import AxisGains, DscGains
+from autopilot.estimator import EstimatorParams
 from dscquad.parameters import ParamError
-from missions.scenario import InitialState, PlantUncertainty, RunSettings, Scenario
+from missions.scenario import InitialState, PlantUncertainty, RunSettings, Scenario, sensor_rate_problem
 from sitl.esc import MAX_LINK_DELAY_STEPS, ActuatorParams
+from sitl.sensor_suite import PositionSource, SensorSuiteParams
 from sitl.sensors import NoiseParams
 from sitl.wind import WIND_KINDS, WindParams
 
@@ -106,6 +114,28 @@ def _from_field(path: str, cls: type, name: str, doc: str | None = None) -> Para
     raise KeyError(name)
 
 
+#: The sensor tables of ``[sensors]`` (each a dataclass of SensorSuiteParams).
+SENSOR_TABLES = ("imu", "gps", "rtk", "mocap", "baro", "mag")
+#: Paths that only a sensor-level base scenario uses.
+SENSOR_LEVEL_SECTIONS = ("sensors", "estimator")
+
+
+def _fields_of(prefix: str, obj: Any) -> list[ParamInfo]:
+    """One path per float, int or bool field of the dataclass instance ``obj`` (enums have no path)."""
+    out = []
+    for f in dataclasses.fields(obj):
+        value, m = getattr(obj, f.name), f.metadata
+        path = f"{prefix}.{f.name}"
+        if isinstance(value, bool):
+            out.append(ParamInfo(path, BOOL, "", None, None, m.get("doc", f.name.replace("_", " "))))
+        elif isinstance(value, int) and not isinstance(value, enum.Enum):
+            lo, hi = (m["lo"], m["hi"]) if m else (0, 2**63 - 1)
+            out.append(ParamInfo(path, INT, m.get("unit", ""), lo, hi, m.get("doc", f.name.replace("_", " "))))
+        elif isinstance(value, float) and m:
+            out.append(ParamInfo(path, FLOAT, m["unit"], m["lo"], m["hi"], m["doc"], m["lo_open"]))
+    return out
+
+
 def _registry() -> dict[str, ParamInfo]:
     reg: dict[str, ParamInfo] = {}
 
@@ -162,6 +192,17 @@ def _registry() -> dict[str, ParamInfo]:
             "control-link delay: the command of step k is applied at step k + d",
         )
     )
+    sources = tuple(p.value for p in PositionSource)
+    doc = "what tells the vehicle where it is"
+    add(ParamInfo("sensors.position_source", STR, "", None, None, doc, choices=sources))
+    suite = SensorSuiteParams()
+    for info in _fields_of("sensors", suite):  # baro_enabled, mag_enabled
+        add(info)
+    for table in SENSOR_TABLES:
+        for info in _fields_of(f"sensors.{table}", getattr(suite, table)):
+            add(info)
+    for info in _fields_of("estimator", EstimatorParams()):
+        add(info)
     return reg
 
 
@@ -233,7 +274,29 @@ def apply(base: Scenario, values: Mapping[str, Any]) -> Scenario:
         sc = dataclasses.replace(sc, gains=_gains(sc.gains, sections["gains"]))
     if "actuators" in sections:
         sc = dataclasses.replace(sc, actuators=_actuators(sc.actuators, sections["actuators"]))
+    if "sensors" in sections:
+        suite = _suite(sc.sensors.suite, sections["sensors"])
+        problem = sensor_rate_problem(sc.run.dt_s, suite)
+        if problem:
+            raise ParamError(problem)
+        sc = dataclasses.replace(sc, sensors=dataclasses.replace(sc.sensors, suite=suite))
+    if "estimator" in sections:
+        sc = dataclasses.replace(sc, estimator=dataclasses.replace(sc.estimator, **sections["estimator"]))
     return sc
+
+
+def _suite(suite: SensorSuiteParams, ch: dict[str, Any]) -> SensorSuiteParams:
+    top: dict[str, Any] = {}
+    tables: dict[str, dict[str, Any]] = {}
+    for key, value in ch.items():
+        head, _, field = key.partition(".")
+        if field:
+            tables.setdefault(head, {})[field] = value
+        else:
+            top[head] = PositionSource(value) if head == "position_source" else value
+    for table, fields in tables.items():
+        top[table] = dataclasses.replace(getattr(suite, table), **fields)
+    return dataclasses.replace(suite, **top)
 
 
 def _polar(n: float, e: float, speed: float | None, direction_deg: float | None) -> tuple[float, float]:
@@ -308,6 +371,13 @@ def base_value(base: Scenario, path: str) -> Any:
         return getattr(w, rest)
     if section == "noise":
         return 1.0 if rest == "scale" else getattr(base.noise, rest)
+    if section == "sensors":
+        head, _, field = rest.partition(".")
+        if not field:
+            return base.sensors.suite.position_source.value
+        return getattr(getattr(base.sensors.suite, head), field)
+    if section == "estimator":
+        return getattr(base.estimator, rest)
     if section == "actuators":
         a = base.actuators
         return a.motor_time_constant_up_s if rest == "motor_time_constant_s" else getattr(a, rest)

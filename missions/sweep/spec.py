@@ -29,7 +29,7 @@ import numpy as np
 from dscquad.parameters import ParamError, load, param
 from dscquad.tomlfile import TomlFileError, parse_toml, read_toml
 from missions.scenario import Scenario, ScenarioError, load_scenario, resolve, with_controller
-from missions.sweep.paths import BOOL, INT, STR, ParamInfo, apply, check_conflicts, lookup
+from missions.sweep.paths import BOOL, INT, SENSOR_LEVEL_SECTIONS, STR, ParamInfo, apply, check_conflicts, lookup
 
 SWEEP_DIR = Path(__file__).resolve().parent.parent / "sweeps"
 DISTS = ("uniform", "loguniform", "normal", "integers", "choice")
@@ -443,7 +443,14 @@ def _show(vals: Mapping[str, Any]) -> str:
 
 
 def _check_switches(base: Scenario, paths: set[str]) -> None:
-    """Refuse a sweep whose varied wind or noise would be switched off in every run."""
+    """Refuse a sweep whose varied wind, noise, sensors or estimator would be unused in every run."""
+    if not base.sensors.hil:
+        used = sorted(p for p in paths if p.split(".", 1)[0] in SENSOR_LEVEL_SECTIONS)
+        if used:
+            raise ParamError(
+                f"{used[0]!r} is used only at sensor level but the base scenario flies at the state level; "
+                'expected a base scenario with [sensors] level = "hil"'
+            )
     if base.wind.kind == "none" and "wind.kind" not in paths:
         varied = sorted(p for p in paths if p.startswith("wind."))
         if varied:
