@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import signal
+import stat
 import sys
 import tempfile
 import threading
@@ -137,6 +139,7 @@ def die_with_parent() -> Callable[[], None] | None:
 
 #: A launcher's temporary folder: ``$TMPDIR/dscquad-<its pid>-<random>``.
 RUN_FOLDER_PREFIX = "dscquad-"
+_RUN_FOLDER = re.compile(re.escape(RUN_FOLDER_PREFIX) + r"(\d+)-.+")
 
 
 def _pid_alive(pid: int) -> bool:
@@ -169,17 +172,14 @@ def clear_dead_run_folders(tmp_dir: str | Path | None = None) -> list[Path]:
         return removed
     uid = os.getuid()
     for entry in entries:
-        name = entry.name
-        if not name.startswith(RUN_FOLDER_PREFIX):
-            continue
-        pid_text = name[len(RUN_FOLDER_PREFIX) :].split("-", 1)[0]
-        if not pid_text.isdigit() or "-" not in name[len(RUN_FOLDER_PREFIX) :]:
+        m = _RUN_FOLDER.fullmatch(entry.name)
+        if m is None:
             continue
         try:
-            st = entry.lstat()
+            st = entry.lstat()  # a symlink is not a folder here
         except OSError:
             continue
-        if not entry.is_dir() or entry.is_symlink() or st.st_uid != uid or _pid_alive(int(pid_text)):
+        if not stat.S_ISDIR(st.st_mode) or st.st_uid != uid or _pid_alive(int(m.group(1))):
             continue
         shutil.rmtree(entry, ignore_errors=True)
         removed.append(entry)

@@ -18,6 +18,7 @@ import pytest
 
 from autopilot.control.dsc import DscController, DscGains
 from autopilot.estimator import Estimator, EstimatorParams, EstimatorStatus
+from autopilot.estimator.fusion import fuse_rows
 from autopilot.references import PaperTrajectory
 from dscquad.geo import GeoOrigin
 from dscquad.quadrotor import QuadrotorParams
@@ -363,3 +364,30 @@ def test_a_fused_gnss_fix_equals_textbook_sequential_scalar_kalman_updates():
     x1 = est.state()
     np.testing.assert_allclose(x1[1:4], pos1 + dx_p[6:9], atol=1e-12)
     np.testing.assert_allclose(x1[7:10], vel0 + dx_v[3:6] + dx_p[3:6], atol=1e-12)
+
+
+def test_a_group_fused_at_once_equals_its_rows_fused_one_after_the_other() -> None:
+    # The claim of autopilot.estimator.fusion: with independent noises, K = P H^T S^-1 over the group is the
+    # sequential Kalman update, row by row.
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(16, 16))
+    P0 = a @ a.T + 16 * np.eye(16)
+    rows = [(((10, 1.0), (4, -0.12)), 0.3, 0.04), (((11, 1.0), (5, -0.12)), -0.2, 0.04), (((12, 1.0),), 0.1, 0.09)]
+    ok, _, P_group, dx_group = fuse_rows(P0, rows, gate_sd=1e3)
+    assert ok
+    P, dx = P0, np.zeros(16)
+    for h, y, r in rows:
+        # Each later row sees the innovation left after the corrections so far: y - H dx.
+        y_left = y - sum(c * dx[i] for i, c in h)
+        ok1, _, P, step = fuse_rows(P, [(h, y_left, r)], gate_sd=1e3)
+        assert ok1
+        dx = dx + step
+    assert np.allclose(P_group, P, rtol=0, atol=1e-12) and np.allclose(dx_group, dx, rtol=0, atol=1e-12)
+
+
+def test_a_group_with_one_innovation_beyond_its_gate_is_rejected_whole() -> None:
+    P0 = np.eye(16)
+    rows = [(((10, 1.0),), 0.1, 1.0), (((11, 1.0),), 10.0, 1.0)]  # S = 2 each: ratio 100 / (4 * 2) for the second
+    ok, ratio, P, dx = fuse_rows(P0, rows, gate_sd=2.0)
+    assert not ok and ratio == pytest.approx(100.0 / 8.0)
+    assert P is P0 and not dx.any()

@@ -44,6 +44,7 @@ from autopilot.estimator.attitude import (
     wrap,
     yaw_jacobian,
 )
+from autopilot.estimator.fusion import Row, fuse_rows
 from autopilot.estimator.history import StateHistory
 from autopilot.estimator.params import EstimatorParams
 from autopilot.estimator.status import EstimatorStatus
@@ -327,54 +328,16 @@ class Estimator:
             self._ba[i] = min(max(self._ba[i] + d[BA + i], -la), la)
         self._bb += d[BB]
 
-    def _fuse_group(
-        self,
-        rows: Sequence[tuple[tuple[tuple[int, float], ...], float, float]],
-        gate_sd: float,
-    ) -> tuple[bool, float]:
-        """Gate a group of scalar measurements together, then fuse them.
+    def _fuse_group(self, rows: Sequence[Row], gate_sd: float) -> tuple[bool, float]:
+        """Gate and fuse a group of scalar measurements (:func:`autopilot.estimator.fusion.fuse_rows`).
 
-        Each row is (H as (index, coefficient) pairs, innovation, noise variance);
-        the noises are independent (R diagonal).  Returns (accepted, worst test
-        ratio).  The group is rejected whole if any innovation exceeds ``gate_sd``
-        standard deviations of its own S.  The group is fused in one batch,
-        K = P H^T S^-1, which with a diagonal R equals fusing the rows one after
-        the other (and costs half as much in numpy).
+        Returns (accepted, worst test ratio); an accepted group's correction is applied.
         """
-        m = len(rows)
-        if m == 1:  # one row (baro, heading): no matrices to build
-            h, y1, r1 = rows[0]
-            P = self.P
-            pht1 = P[:, h[0][0]] * h[0][1]
-            for i, ci in h[1:]:
-                pht1 = pht1 + P[:, i] * ci
-            s1 = r1 + sum(ci * float(pht1[i]) for i, ci in h)
-            ratio = y1 * y1 / (gate_sd * gate_sd * s1)
-            if ratio > 1.0:
-                return False, ratio
-            k1 = pht1 / s1
-            self.P = P - np.outer(k1, pht1)
-            self._apply(k1 * y1)
-            return True, ratio
-        H = np.zeros((m, N_STATES))
-        y = np.empty(m)
-        r = np.empty(m)
-        for k, (h, yk, rk) in enumerate(rows):
-            for i, ci in h:
-                H[k, i] = ci
-            y[k] = yk
-            r[k] = rk
-        P = self.P
-        pht = P @ H.T
-        S = H @ pht
-        S[np.diag_indices(m)] += r
-        worst = float(np.max(y * y / (gate_sd * gate_sd * np.diagonal(S))))
-        if worst > 1.0:
-            return False, worst
-        K = np.linalg.solve(S, pht.T).T
-        self.P = P - K @ pht.T
-        self._apply(K @ y)
-        return True, worst
+        accepted, ratio, P, dx = fuse_rows(self.P, rows, gate_sd)
+        if accepted:
+            self.P = P
+            self._apply(dx)
+        return accepted, ratio
 
     def _fuse_position(
         self, past: tuple[Quat, Vec3, Vec3, float], ned: Vec3, var_h: float, var_v: float, gate: float

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -32,6 +33,14 @@ def _by_base(results: Sequence[RungResult]) -> dict[str, list[RungResult]]:
     return out
 
 
+def _error_curve(ax: Any, r: RungResult, error_m: np.ndarray) -> None:
+    """One rung's error against time on a log scale, in the rung's colour (floored at 0.1 um)."""
+    ax.semilogy(
+        r.run.col("t"), np.maximum(error_m, 1e-7), color=_COLORS[r.rung.key], linewidth=0.9,
+        label=f"{r.rung.key}: {r.rung.title}",
+    )  # fmt: skip
+
+
 def _fig_tracking(results: Sequence[RungResult], out: Path) -> str:
     groups = _by_base(results)
     fig, axes = _new_figure(len(groups), height=3.0)
@@ -39,13 +48,7 @@ def _fig_tracking(results: Sequence[RungResult], out: Path) -> str:
         for r in rs:
             if r.run.data is None:
                 continue
-            ax.semilogy(
-                r.run.col("t"),
-                np.maximum(r.horizontal_error(), 1e-7),
-                color=_COLORS[r.rung.key],
-                linewidth=0.9,
-                label=f"{r.rung.key}: {r.rung.title}",
-            )
+            _error_curve(ax, r, r.horizontal_error())
         thr = rs[0].threshold_m
         ax.axhline(thr, color="0.4", linestyle=":", linewidth=1.0, label=f"breaks above {thr:g} m (max |e_X|, |e_Y|)")
         ax.axvline(WINDOW_START_S, color="0.7", linewidth=0.8)
@@ -66,14 +69,7 @@ def _fig_estimation(results: Sequence[RungResult], out: Path) -> str:
             if r.run.data is None or "x_est" not in r.run.data:
                 continue
             c = r.run.col
-            e = np.sqrt(sum((c(f"{a}_est") - c(a)) ** 2 for a in ("x", "y", "z")))
-            ax.semilogy(
-                c("t"),
-                np.maximum(e, 1e-7),
-                color=_COLORS[r.rung.key],
-                linewidth=0.9,
-                label=f"{r.rung.key}: {r.rung.title}",
-            )
+            _error_curve(ax, r, np.sqrt(sum((c(f"{a}_est") - c(a)) ** 2 for a in ("x", "y", "z"))))
         ax.set_ylabel(f"|estimate - truth| (m), {base}")
         ax.grid(True, which="both", alpha=0.3)
     handles, labels = axes[0].get_legend_handles_labels()

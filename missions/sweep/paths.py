@@ -38,7 +38,7 @@ from autopilot.control.dsc import AxisGains, DscGains
 from autopilot.estimator import EstimatorParams
 from dscquad.parameters import ParamError
 from missions.scenario import InitialState, PlantUncertainty, RunSettings, Scenario, sensor_rate_problem
-from sitl.esc import MAX_LINK_DELAY_STEPS, ActuatorParams
+from sitl.esc import ActuatorParams
 from sitl.sensor_suite import PositionSource, SensorSuiteParams
 from sitl.sensors import NoiseParams
 from sitl.wind import WIND_KINDS, WindParams
@@ -106,11 +106,15 @@ class ParamInfo:
         return value
 
 
-def _from_field(path: str, cls: type, name: str, doc: str | None = None) -> ParamInfo:
+def _float_info(path: str, m: Mapping[str, Any]) -> ParamInfo:
+    """The path of a float field declared with :func:`dscquad.parameters.param` (its metadata ``m``)."""
+    return ParamInfo(path, FLOAT, m["unit"], m["lo"], m["hi"], m["doc"], m["lo_open"])
+
+
+def _from_field(path: str, cls: type, name: str) -> ParamInfo:
     for f in dataclasses.fields(cls):
         if f.name == name:
-            m = f.metadata
-            return ParamInfo(path, FLOAT, m["unit"], m["lo"], m["hi"], doc or m["doc"], m["lo_open"])
+            return _float_info(path, f.metadata)
     raise KeyError(name)
 
 
@@ -132,7 +136,7 @@ def _fields_of(prefix: str, obj: Any) -> list[ParamInfo]:
             lo, hi = (m["lo"], m["hi"]) if m else (0, 2**63 - 1)
             out.append(ParamInfo(path, INT, m.get("unit", ""), lo, hi, m.get("doc", f.name.replace("_", " "))))
         elif isinstance(value, float) and m:
-            out.append(ParamInfo(path, FLOAT, m["unit"], m["lo"], m["hi"], m["doc"], m["lo_open"]))
+            out.append(_float_info(path, m))
     return out
 
 
@@ -178,20 +182,10 @@ def _registry() -> dict[str, ParamInfo]:
         add(_from_field(f"gains.{name}", DscGains, name))
     tau = _from_field("gains.tau_s", DscGains, "tau_theta_s")
     add(dataclasses.replace(tau, doc="DSC time constant: tau_theta and tau_phi together (eq. 9)"))
-    for name in ("motor_time_constant_up_s", "motor_time_constant_down_s"):
-        add(_from_field(f"actuators.{name}", ActuatorParams, name))
+    for info in _fields_of("actuators", ActuatorParams()):
+        add(info)
     lag = _from_field("actuators.motor_time_constant_s", ActuatorParams, "motor_time_constant_up_s")
     add(dataclasses.replace(lag, doc="motor lag time constant, rising and falling together (0: the ideal motor)"))
-    add(
-        ParamInfo(
-            "actuators.link_delay_steps",
-            INT,
-            "steps",
-            0,
-            MAX_LINK_DELAY_STEPS,
-            "control-link delay: the command of step k is applied at step k + d",
-        )
-    )
     sources = tuple(p.value for p in PositionSource)
     doc = "what tells the vehicle where it is"
     add(ParamInfo("sensors.position_source", STR, "", None, None, doc, choices=sources))
