@@ -143,7 +143,7 @@ def test_the_next_launcher_clears_the_folders_of_dead_launchers_and_only_those(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     gone = subprocess.Popen(["true"])
-    gone.wait()
+    gone.wait(timeout=10)
     dead = tmp_path / f"dscquad-{gone.pid}-abc123"
     (dead / "sub").mkdir(parents=True)
     (dead / "sub" / "sitl.npz").write_bytes(b"x" * 1000)
