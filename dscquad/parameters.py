@@ -12,6 +12,13 @@ key and what was expected:
 
 Ranges are also checked at construction time (``__post_init__`` calls
 :func:`check`), so an object that exists is always valid.
+
+:class:`Param` is the one parameter descriptor: a field's value kind, unit,
+range and meaning, read from a dataclass field by :func:`field_param` (or
+written directly for a parameter no dataclass holds).  The vehicle's parameter
+table (``autopilot.vehicle.param_registry.ParamSpec``), a controller's gains
+as parameters (``autopilot.vehicle.gain_params.GainParam``) and a sweep's paths
+(``missions.sweep.paths.ParamInfo``) each name one and check values with it.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ import dataclasses
 import enum
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, TypeVar, get_type_hints
 
 if TYPE_CHECKING:
@@ -32,6 +40,102 @@ _MISSING = dataclasses.MISSING
 
 class ParamError(ValueError):
     """A parameter file or table is wrong; the message says where and why."""
+
+
+class ValueKind(enum.StrEnum):
+    """What a parameter's value is (a str enum: ``ValueKind.FLOAT == "float"``)."""
+
+    FLOAT = "float"
+    INT = "int"
+    BOOL = "bool"
+    STR = "str"
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter: its value kind, unit, valid range (``lo``/``hi``, None: unbounded) and meaning.
+
+    >>> p = Param(ValueKind.FLOAT, "m", 0.0, 2.0, "a length", lo_open=True)
+    >>> p.expected(), p.convert(1, "x"), p.contains(0.0)
+    ('a number in (0, 2] m', 1.0, False)
+    """
+
+    kind: ValueKind
+    unit: str
+    lo: float | None
+    hi: float | None
+    doc: str
+    lo_open: bool = False
+    choices: tuple[str, ...] = ()
+
+    @property
+    def integer(self) -> bool:
+        """An integer on the wire (a bool is 0 or 1)."""
+        return self.kind in (ValueKind.INT, ValueKind.BOOL)
+
+    def contains(self, value: float) -> bool:
+        """``value`` is finite and inside the range."""
+        if not math.isfinite(value):
+            return False
+        if self.lo is not None and (value <= self.lo if self.lo_open else value < self.lo):
+            return False
+        return self.hi is None or value <= self.hi
+
+    def expected(self) -> str:
+        """What a value must be, for messages: ``a number in [0, 2] m``, ``true or false``..."""
+        if self.kind is ValueKind.BOOL:
+            return "true or false"
+        if self.kind is ValueKind.STR:
+            return f"one of {list(self.choices)}" if self.choices else "a string"
+        noun = "an integer" if self.kind is ValueKind.INT else "a number"
+        if self.lo is None or self.hi is None:
+            return noun
+        lo = "(" if self.lo_open else "["
+        a, b = (f"{int(v)}" if self.kind is ValueKind.INT else f"{v:g}" for v in (self.lo, self.hi))
+        unit = "" if self.unit == "1" else self.unit
+        return f"{noun} in {lo}{a}, {b}] {unit}".rstrip()
+
+    def convert(self, value: Any, where: str) -> Any:
+        """``value`` as this parameter's kind (an int for a float, a whole float for an int), range-checked;
+        :class:`ParamError` naming ``where`` if it is wrong."""
+        if self.kind is ValueKind.BOOL or self.kind is ValueKind.STR:
+            ok = isinstance(value, bool) if self.kind is ValueKind.BOOL else _is_choice(value, self.choices)
+            if not ok:
+                raise ParamError(f"{where}: expected {self.expected()}, got {value!r}")
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParamError(f"{where}: expected {self.expected()}, got {value!r}")
+        if self.kind is ValueKind.INT and isinstance(value, float):
+            if not value.is_integer():
+                raise ParamError(f"{where}: expected {self.expected()}, got {value!r}")
+            value = int(value)
+        elif self.kind is ValueKind.FLOAT:
+            value = float(value)
+        if not math.isfinite(value):
+            raise ParamError(f"{where}: expected {self.expected()}, got {value!r}")
+        if not self.contains(value):
+            raise ParamError(f"{where} = {value!r}: expected {self.expected()}")
+        return value
+
+
+def _is_choice(value: Any, choices: tuple[str, ...]) -> bool:
+    return isinstance(value, str) and (not choices or value in choices)
+
+
+def field_param(f: dataclasses.Field[Any], hint: Any, doc_prefix: str = "") -> Param | None:
+    """The :class:`Param` of a dataclass field: one declared with :func:`param` (a float, or an int when
+    ``hint`` is int), a bool, or an int without a range (0 up); None for any other field (enums, strings,
+    nested dataclasses)."""
+    meta = f.metadata
+    if "unit" in meta:
+        kind = ValueKind.INT if hint is int else ValueKind.FLOAT
+        return Param(kind, str(meta["unit"]), meta["lo"], meta["hi"], doc_prefix + str(meta["doc"]), meta["lo_open"])
+    doc = doc_prefix + str(meta.get("doc", f.name.replace("_", " ")))
+    if hint is bool:
+        return Param(ValueKind.BOOL, "", None, None, doc)
+    if hint is int:
+        return Param(ValueKind.INT, "", 0, 2**63 - 1, doc)
+    return None
 
 
 def param(

@@ -108,14 +108,14 @@ def preset_table(kind: str, preset: Any, gains: Mapping[str, Any] | None, where:
     presets: Mapping[str, Any] = getattr(cls, "presets", {})
     if not isinstance(preset, str) or preset not in presets:
         raise ParamError(f"{where} preset: {preset!r} is not a preset of {kind!r}; expected one of {sorted(presets)}")
-    return _merged(dataclasses.asdict(presets[preset]), gains or {})
+    return merged(dataclasses.asdict(presets[preset]), gains or {})
 
 
-def _merged(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+def merged(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     out = dict(base)
     for key, value in over.items():
         if isinstance(value, Mapping) and isinstance(out.get(key), dict):
-            out[key] = _merged(out[key], value)
+            out[key] = merged(out[key], value)
         else:
             out[key] = value
     return out

@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 from autopilot.control.base import ControlOutput, allocate, rotor_sum
+from autopilot.control.declaration import ControllerDeclaration, Role, builtin
 from autopilot.control.dsc import AxisGains, DscGains, smoothed_signum
 from dscquad.parameters import check, param
 from dscquad.quadrotor import QuadrotorParams
@@ -161,6 +162,18 @@ def attitude_forces(
     return u3, u2
 
 
+@builtin(
+    ControllerDeclaration(
+        kind="backstepping",
+        title="integrator backstepping: the same cascade, the virtual controls differentiated analytically",
+        colour="tab:blue",
+        param_prefix="BS",
+        order=20,
+        terms=f"{TERM_COUNTS['backstepping/nu1_dot']} / {TERM_COUNTS['backstepping/nu1_ddot']:,} "
+        "(first / second derivative of the virtual control)",
+        role=Role.TERMS_BASELINE,
+    )
+)
 class BacksteppingController:
     """Eq. 5 altitude/yaw; SM horizontal virtual controls tracked with analytic derivatives (no DSC filter)."""
 

@@ -39,6 +39,7 @@ from typing import ClassVar
 
 from autopilot.control.backstepping import attitude_forces, euler_rates, yaw_eq5
 from autopilot.control.base import ControlOutput, allocate, rotor_sum
+from autopilot.control.declaration import ControllerDeclaration, builtin
 from autopilot.control.dsc import AxisGains, DscGains, smoothed_signum
 from dscquad.parameters import check, param
 from dscquad.quadrotor import QuadrotorParams
@@ -102,12 +103,21 @@ def _slope(g: AxisGains) -> float:
     return 0.5 * g.eta1 * g.c + g.eta2
 
 
+@builtin(
+    ControllerDeclaration(
+        kind="cf-backstepping",
+        title="command-filtered backstepping (Farrell et al. 2009): DSC's filter lag, compensated errors",
+        colour="tab:green",
+        param_prefix="CFB",
+        order=30,
+        terms="- (the command filter's states: no derivative taken)",
+    )
+)
 class CfBacksteppingController:
     """Eq. 5 altitude/yaw; SM horizontal law on compensated errors, command-filtered attitude commands."""
 
     kind: ClassVar[str] = "cf-backstepping"
     Gains: ClassVar[type] = CfBacksteppingGains
-    param_prefix: ClassVar[str] = "CFB"
     signal_names: ClassVar[tuple[str, ...]] = (
         "theta_c_dot_rad_s",
         "theta_c_ddot_rad_s2",

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 from autopilot.control.base import ControlOutput, allocate, rotor_sum
+from autopilot.control.declaration import ControllerDeclaration, Role, builtin
 from dscquad.parameters import check, param
 from dscquad.quadrotor import QuadrotorParams
 from dscquad.types import MotorCommand, Reference, VehicleState
@@ -104,6 +105,21 @@ _Axis = tuple[float, float, float, float]
 """One axis's gains as the step uses them: (lambda, eta_1, c / 2, eta_2)."""
 
 
+#: The paper's cascade: the controller the claims are about, the one with a batch twin (dsc_batch.py);
+#: its sweep paths are the scenario's ``[gains]`` (``gains.x.lam``, missions/sweep/paths.py).
+@builtin(
+    ControllerDeclaration(
+        kind="dsc",
+        title="the paper's SMC/DSC cascade (eq. 5, 8, 9/11, 12, 13; gains eq. 16)",
+        colour="black",
+        param_prefix="DSC",
+        order=10,
+        terms="19 (theta_d_dot, eq. 11)",  # TERM_COUNTS["dsc/theta_d_dot"] (backstepping.py); a test pins it
+        role=Role.SUBJECT,
+        batch_twin=True,
+        sweep_section="gains",
+    )
+)
 class DscController:
     """Sliding-mode altitude/yaw, SM + DSC horizontal, SM attitude (Section IV)."""
 

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field, replace
 from typing import ClassVar
 
 from autopilot.control.base import ControlOutput, allocate, applied_u
+from autopilot.control.declaration import ControllerDeclaration, builtin
 from autopilot.control.filters import butterworth2_coefficients, butterworth2_rest, butterworth2_step
 from autopilot.control.hover_thrust import HoverThrustEstimator, HteParams
 from autopilot.control.px4_math import body_axes, constrain_xy, limit_tilt, quat_from_dcm
@@ -226,6 +227,16 @@ def _lowpass_alpha(cutoff_hz: float, dt: float) -> float:
     return b / (1.0 + b)
 
 
+@builtin(
+    ControllerDeclaration(
+        kind="pid",
+        title="PX4 v1.14's cascade (position P, velocity PID, attitude P, rate PID), tuned for eq. 15",
+        colour="tab:orange",
+        param_prefix="PID",
+        order=40,
+        terms="- (no model inversion)",
+    )
+)
 class PidController:
     """PX4's multicopter position -> attitude -> rate cascade on this vehicle (docs/controllers.md)."""
 

@@ -1,6 +1,7 @@
 """Choose a controller by kind, check that it fits the interface, and guard its steps.
 
-Kinds: ``"dsc"`` (the paper's cascade), ``"backstepping"``, ``"cf-backstepping"``, ``"pid"``, or
+Kinds: the built-in controllers' (:data:`KINDS`: ``"dsc"``, the paper's cascade, ``"backstepping"``,
+``"cf-backstepping"``, ``"pid"``; each registers itself, :mod:`autopilot.control.declaration`), or
 ``"python:package.module:Class"`` for a user's own class, imported with
 :mod:`importlib`, or ``"python:path/to/file.py:Class"`` for a class in a
 Python file (relative paths from the working directory; docs/controllers.md
@@ -42,32 +43,41 @@ import importlib
 import importlib.util
 import inspect
 import math
+import pkgutil
 import sys
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, cast
 
-from autopilot.control.backstepping import BacksteppingController
+import autopilot.control as _package
 from autopilot.control.base import Controller, ControlOutput
-from autopilot.control.cf_backstepping import CfBacksteppingController
-from autopilot.control.dsc import DscController
-from autopilot.control.pid import PidController
+from autopilot.control.declaration import DECLARED, ControllerDeclaration, Role
 from dscquad.parameters import load
 from dscquad.quadrotor import QuadrotorParams
 from dscquad.runtime import Interrupted
 from dscquad.types import Reference, VehicleState
 
+
+def _discover() -> None:
+    """Import every module of ``autopilot.control``: each built-in controller registers itself
+    (:func:`autopilot.control.declaration.builtin`), so adding one touches its own file only."""
+    for module in pkgutil.iter_modules(_package.__path__):
+        if module.name != "registry" and not module.name.startswith("_"):
+            importlib.import_module(f"{_package.__name__}.{module.name}")
+
+
+_discover()
+#: The built-in declarations, in the order reports list them (each controller's ``order``).
+DECLARATIONS: tuple[ControllerDeclaration, ...] = tuple(
+    sorted((d for d, _ in DECLARED.values()), key=lambda d: d.order)
+)
 #: The built-in kinds, in the order reports list them.
-KINDS: tuple[str, ...] = ("dsc", "backstepping", "cf-backstepping", "pid")
+KINDS: tuple[str, ...] = tuple(d.kind for d in DECLARATIONS)
 #: Prefix of a user's class: ``python:package.module:Class``.
 PYTHON_PREFIX = "python:"
 
-_BUILTIN: dict[str, type] = {
-    "dsc": DscController,
-    "backstepping": BacksteppingController,
-    "cf-backstepping": CfBacksteppingController,
-    "pid": PidController,
-}
+_BUILTIN: dict[str, type] = {d.kind: DECLARED[d.kind][1] for d in DECLARATIONS}
+_BY_KIND: dict[str, ControllerDeclaration] = {d.kind: d for d in DECLARATIONS}
 #: The built-in classes: trusted to return a well-formed ControlOutput (see :func:`is_builtin`).
 BUILTIN_CLASSES: frozenset[type] = frozenset(_BUILTIN.values())
 
@@ -197,6 +207,29 @@ def _import_file(path_text: str) -> Any:
     return module
 
 
+def declaration_of(kind: str) -> ControllerDeclaration | None:
+    """The declaration of the built-in ``kind``; None for a user's class."""
+    return _BY_KIND.get(kind)
+
+
+def with_role(role: Role) -> tuple[str, ...]:
+    """The built-in kinds that play ``role`` in the paper's claims, in :data:`KINDS` order."""
+    return tuple(d.kind for d in DECLARATIONS if d.role is role)
+
+
+def has_batch_twin(kind: str) -> bool:
+    """Whether the sweep's batch engine can fly ``kind`` (its declaration says it has a batch twin)."""
+    d = _BY_KIND.get(kind)
+    return d is not None and d.batch_twin
+
+
+def scalar_path_note(kind: str) -> str:
+    """The line a sweep prints for a controller without a batch twin ('' when it has one)."""
+    if has_batch_twin(kind):
+        return ""
+    return f"controller {label(kind)!r} has no batch twin: its runs fly on the scalar path (one by one)"
+
+
 def is_builtin(kind: str) -> bool:
     """``kind`` is one of :data:`KINDS` (not a user's ``python:`` class)."""
     return kind in _BUILTIN
@@ -221,9 +254,20 @@ def check_controller_class(cls: type, name: str | None = None) -> None:
     who = name if name is not None else getattr(cls, "__qualname__", repr(cls))
     if not inspect.isclass(cls):
         raise ControllerInterfaceError(who, f"expected a class, got {type(cls).__name__}")
+    _check_kind_attr(cls, who)
+    _check_gains_type(cls, who)
+    _check_signal_names(cls, who)
+    for method, args in _METHODS:
+        _check_method(cls, who, method, args)
+
+
+def _check_kind_attr(cls: type, who: str) -> None:
     kind = getattr(cls, "kind", None)
     if not isinstance(kind, str) or not kind:
         raise ControllerInterfaceError(who, "missing class attribute 'kind' (a non-empty str naming the controller)")
+
+
+def _check_gains_type(cls: type, who: str) -> None:
     gains_type = getattr(cls, "Gains", None)
     if gains_type is None:
         raise ControllerInterfaceError(who, "missing class attribute 'Gains' (the controller's gains dataclass)")
@@ -232,29 +276,33 @@ def check_controller_class(cls: type, name: str | None = None) -> None:
     params: Any = getattr(gains_type, "__dataclass_params__", None)
     if params is None or not params.frozen:
         raise ControllerInterfaceError(who, f"'Gains' ({gains_type.__name__}) is a dataclass but not frozen=True")
+
+
+def _check_signal_names(cls: type, who: str) -> None:
     names = getattr(cls, "signal_names", None)
     if not isinstance(names, tuple) or not all(isinstance(s, str) and s for s in names):
         raise ControllerInterfaceError(who, "missing class attribute 'signal_names' (a tuple of non-empty str)")
     if len(set(names)) != len(names):
         dup = sorted({s for s in names if names.count(s) > 1})
         raise ControllerInterfaceError(who, f"'signal_names' repeats {dup}")
-    for method, args in _METHODS:
-        fn = getattr(cls, method, None)
-        if method == "__init__" and fn is object.__init__:
-            fn = None
-        if fn is None or not callable(fn):
-            wanted = f"{method}(self{''.join(', ' + a for a in args)})"
-            raise ControllerInterfaceError(who, f"missing method {wanted}")
-        try:
-            sig = inspect.signature(fn)
-        except (TypeError, ValueError):  # a builtin without a signature: cannot check, accept
-            continue
-        try:
-            sig.bind(None, *args)
-        except TypeError as exc:
-            wanted = f"{method}(self{''.join(', ' + a for a in args)})"
-            has = f"{method}({', '.join(sig.parameters)})"
-            raise ControllerInterfaceError(who, f"{has} cannot be called as {wanted}: {exc}") from None
+
+
+def _check_method(cls: type, who: str, method: str, args: tuple[str, ...]) -> None:
+    wanted = f"{method}(self{''.join(', ' + a for a in args)})"
+    fn = getattr(cls, method, None)
+    if method == "__init__" and fn is object.__init__:
+        fn = None
+    if fn is None or not callable(fn):
+        raise ControllerInterfaceError(who, f"missing method {wanted}")
+    try:
+        sig = inspect.signature(fn)
+    except (TypeError, ValueError):  # a builtin without a signature: cannot check, accept
+        return
+    try:
+        sig.bind(None, *args)
+    except TypeError as exc:
+        has = f"{method}({', '.join(sig.parameters)})"
+        raise ControllerInterfaceError(who, f"{has} cannot be called as {wanted}: {exc}") from None
 
 
 def load_gains(cls: Any, table: Mapping[str, Any] | None, source: str = "[controller.gains]") -> Any:

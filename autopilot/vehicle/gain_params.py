@@ -29,17 +29,17 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import re
 from collections.abc import Collection
 from dataclasses import dataclass
 from typing import Any, get_type_hints
 
-from dscquad.parameters import ParamError
+from autopilot.control.declaration import ControllerDeclaration
+from dscquad.parameters import Param, ParamError, ValueKind, field_param
 
 #: MAVLink's param_id holds 16 characters.
 MAX_NAME = 16
-#: The built-in controllers' prefixes.
-BUILTIN_PREFIXES = {"dsc": "DSC", "backstepping": "BS", "pid": "PID"}
 _PX4_NAME = re.compile(r"\(([A-Z][A-Z0-9]*(?:_[A-Z0-9]+)+)\)\s*$")
 _UNIT_SUFFIXES = (
     "_rad_s2", "_rad_s", "_deg_s", "_m_s2", "_m_s", "_kg_m2", "_n_s2", "_nm_s2",
@@ -49,18 +49,40 @@ _UNIT_SUFFIXES = (
 
 @dataclass(frozen=True)
 class GainParam:
-    """One gain as a parameter: its name, the field path into the Gains object, unit, range, default."""
+    """One gain as a parameter: its name, the field path into the Gains object, its descriptor, its default."""
 
     name: str
     path: tuple[str, ...]
-    unit: str
-    lo: float
-    hi: float
+    param: Param
     default: float
-    doc: str
-    lo_open: bool = False
-    integer: bool = False
-    boolean: bool = False
+
+    @property
+    def unit(self) -> str:
+        return self.param.unit
+
+    @property
+    def lo(self) -> float:
+        return float(self.param.lo if self.param.lo is not None else -math.inf)
+
+    @property
+    def hi(self) -> float:
+        return float(self.param.hi if self.param.hi is not None else math.inf)
+
+    @property
+    def doc(self) -> str:
+        return self.param.doc
+
+    @property
+    def lo_open(self) -> bool:
+        return self.param.lo_open
+
+    @property
+    def integer(self) -> bool:
+        return self.param.integer
+
+    @property
+    def boolean(self) -> bool:
+        return self.param.kind is ValueKind.BOOL
 
 
 def prefix_for(cls: Any) -> str:
@@ -71,12 +93,13 @@ def prefix_for(cls: Any) -> str:
     >>> prefix_for(Mine)
     'MY_PD'
     """
+    declared = getattr(cls, "declaration", None)
+    if isinstance(declared, ControllerDeclaration):
+        return declared.param_prefix
     explicit = getattr(cls, "param_prefix", None)
     if isinstance(explicit, str) and explicit:
         return explicit.upper()
     kind = str(getattr(cls, "kind", "CTL"))
-    if kind in BUILTIN_PREFIXES:
-        return BUILTIN_PREFIXES[kind]
     made = re.sub(r"[^A-Z0-9]+", "_", kind.upper()).strip("_")[:6].rstrip("_")
     return made or "CTL"
 
@@ -88,24 +111,24 @@ def _short(field_name: str) -> str:
     return field_name.upper()
 
 
-def _leaves(cls: type, path: tuple[str, ...], doc_prefix: str) -> list[tuple[tuple[str, ...], dict[str, Any], str]]:
-    """(path, metadata, kind) of every exposed leaf: kind 'float', 'int' or 'bool'."""
-    out: list[tuple[tuple[str, ...], dict[str, Any], str]] = []
+def leaves(cls: type, path: tuple[str, ...] = (), doc_prefix: str = "") -> list[tuple[tuple[str, ...], Param]]:
+    """(path, descriptor) of every exposed leaf of the Gains dataclass ``cls``, in field order: each field
+    declared with :func:`dscquad.parameters.param` and each bool (unit ``bool``, 0 or 1), nested ones too."""
+    out: list[tuple[tuple[str, ...], Param]] = []
     hints = get_type_hints(cls)
     for f in dataclasses.fields(cls):
         hint = hints.get(f.name)
-        meta = dict(f.metadata)
         here = (*path, f.name)
         if isinstance(hint, type) and dataclasses.is_dataclass(hint):
             axis = f"{f.name} axis" if hint.__name__ == "AxisGains" else f.name
-            out += _leaves(hint, here, f"{doc_prefix}{axis}: ")
-        elif "unit" in meta:
-            meta["doc"] = doc_prefix + str(meta["doc"])
-            out.append((here, meta, "int" if hint is int else "float"))
+            out += leaves(hint, here, f"{doc_prefix}{axis}: ")
+        elif "unit" in f.metadata:
+            p = field_param(f, hint, doc_prefix)
+            if p is not None:
+                out.append((here, p))
         elif hint is bool:
-            doc = str(meta.get("doc", f"{f.name} (0: false, 1: true)"))
-            meta.update(unit="bool", lo=0.0, hi=1.0, lo_open=False, doc=doc_prefix + doc)
-            out.append((here, meta, "bool"))
+            doc = doc_prefix + str(f.metadata.get("doc", f"{f.name} (0: false, 1: true)"))
+            out.append((here, Param(ValueKind.BOOL, "bool", 0.0, 1.0, doc)))
     return out
 
 
@@ -128,28 +151,15 @@ def gain_params(gains_type: type, prefix: str, reserved: Collection[str] = ()) -
         defaults = None
     taken = set(reserved)
     out: list[GainParam] = []
-    for path, meta, kind in _leaves(gains_type, (), ""):
-        px4 = _PX4_NAME.search(str(meta["doc"]))
+    for path, p in leaves(gains_type):
+        px4 = _PX4_NAME.search(p.doc)
         name = px4.group(1) if px4 else ""
         if not name or len(name) > MAX_NAME or name in taken:
             name = "_".join((prefix, *(_short(p) for p in path)))
         name = _unique(name, taken)
         taken.add(name)
         default = value_at(defaults, path) if defaults is not None else 0.0
-        out.append(
-            GainParam(
-                name,
-                path,
-                str(meta["unit"]),
-                float(meta["lo"]),
-                float(meta["hi"]),
-                default,
-                str(meta["doc"]),
-                bool(meta.get("lo_open", False)),
-                integer=kind in ("int", "bool"),
-                boolean=kind == "bool",
-            )
-        )
+        out.append(GainParam(name, path, p, default))
     return tuple(out)
 
 

@@ -32,7 +32,7 @@ from typing import Any
 
 from autopilot.control.dsc import DscGains
 from autopilot.vehicle.gain_params import GainParam, gain_params, with_value
-from dscquad.parameters import ParamError, spec
+from dscquad.parameters import Param, ParamError, ValueKind, field_param
 from dscquad.quadrotor import QuadrotorParams
 
 
@@ -46,20 +46,49 @@ class UnknownParamError(KeyError):
 
 @dataclass(frozen=True)
 class ParamSpec:
+    """One vehicle parameter: its name, its descriptor (:class:`dscquad.parameters.Param`) and its default."""
+
     name: str
-    unit: str
-    lo: float
-    hi: float
+    param: Param
     default: float
-    doc: str
-    lo_open: bool = False
-    integer: bool = False
+
+    @classmethod
+    def number(
+        cls, name: str, unit: str, lo: float, hi: float, default: float, doc: str, lo_open: bool = False,
+        integer: bool = False,
+    ) -> ParamSpec:  # fmt: skip
+        """A numeric parameter (an integer one when ``integer``) with the range [lo, hi] (``lo_open``: (lo, hi])."""
+        kind = ValueKind.INT if integer else ValueKind.FLOAT
+        return cls(name, Param(kind, unit, lo, hi, doc, lo_open), default)
+
+    @property
+    def unit(self) -> str:
+        return self.param.unit
+
+    @property
+    def lo(self) -> float:
+        return self.param.lo if self.param.lo is not None else -math.inf
+
+    @property
+    def hi(self) -> float:
+        return self.param.hi if self.param.hi is not None else math.inf
+
+    @property
+    def doc(self) -> str:
+        return self.param.doc
+
+    @property
+    def lo_open(self) -> bool:
+        return self.param.lo_open
+
+    @property
+    def integer(self) -> bool:
+        return self.param.integer
 
     def check(self, value: float) -> None:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise ParamRangeError(f"{self.name} = {value!r}: expected a finite number")
-        low_bad = value <= self.lo if self.lo_open else value < self.lo
-        if low_bad or value > self.hi:
+        if not self.param.contains(value):
             lo = "(" if self.lo_open else "["
             raise ParamRangeError(f"{self.name} = {value:g}: out of range {lo}{self.lo:g}, {self.hi:g}] {self.unit}")
         if self.integer and value != round(value):
@@ -152,22 +181,24 @@ FLIGHT_PARAMS: tuple[tuple[str, str, float, float, float, str, bool], ...] = (
 )
 
 
+_MODEL_FIELDS = {f.name: f for f in dataclasses.fields(QuadrotorParams)}
+
+
 def _other_specs() -> list[ParamSpec]:
     """The nominal model's and the flight parameters (the same whatever the controller)."""
     out: list[ParamSpec] = []
     nominal = QuadrotorParams()
     for name, field in MODEL_FIELDS:
-        m = spec(QuadrotorParams, field)
-        out.append(
-            ParamSpec(name, m["unit"], m["lo"], m["hi"], getattr(nominal, field), f"nominal {m['doc']}", m["lo_open"])
-        )
+        p = field_param(_MODEL_FIELDS[field], float, "nominal ")
+        assert p is not None  # every field of QuadrotorParams is declared with param()
+        out.append(ParamSpec(name, p, getattr(nominal, field)))
     for name, unit, lo, hi, default, doc, integer in FLIGHT_PARAMS:
-        out.append(ParamSpec(name, unit, lo, hi, default, doc, integer=integer))
+        out.append(ParamSpec.number(name, unit, lo, hi, default, doc, integer=integer))
     return out
 
 
 def _gain_specs(gains: tuple[GainParam, ...]) -> list[ParamSpec]:
-    return [ParamSpec(g.name, g.unit, g.lo, g.hi, g.default, g.doc, g.lo_open, g.integer) for g in gains]
+    return [ParamSpec(g.name, g.param, g.default) for g in gains]
 
 
 def _specs(gain_specs: list[ParamSpec]) -> list[ParamSpec]:

@@ -19,22 +19,23 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.control.registry import label
+from autopilot.control.registry import declaration_of, label
 from missions.compare.flights import Flight
 from missions.compare.robustness import SweepOutcome
 from missions.metrics import WINDOW_START_S
 from missions.replay.figures import FIG_DPI, FigureResult, _inset, _legend_above, _new_figure, _save
 from missions.replay.runs import NOISE, NOMINAL, MissingRun
 
-_COLORS = {"dsc": "black", "backstepping": "tab:blue", "cf-backstepping": "tab:green", "pid": "tab:orange"}
 _OTHERS = ("tab:green", "tab:purple", "tab:brown", "tab:pink")
 _FLOOR_M = 1e-7  # errors below this are drawn at this value on log axes
 
 
 def color(kind: str, kinds: Sequence[str]) -> str:
-    if kind in _COLORS:
-        return _COLORS[kind]
-    users = [k for k in kinds if k not in _COLORS]
+    """A built-in controller's declared colour; a user's class one of the others, in ``kinds`` order."""
+    declared = declaration_of(kind)
+    if declared is not None:
+        return declared.colour
+    users = [k for k in kinds if declaration_of(k) is None]
     return _OTHERS[users.index(kind) % len(_OTHERS)] if kind in users else "tab:gray"
 
 

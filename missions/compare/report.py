@@ -15,32 +15,18 @@ from pathlib import Path
 from typing import Any
 
 from autopilot.control.backstepping import TERM_COUNTS
-from autopilot.control.registry import is_builtin, label, resolve
+from autopilot.control.registry import declaration_of, is_builtin, label, resolve
 from dscquad.runtime import atomic_write_text
 from missions.compare.flights import Flight
 from missions.compare.measures import Measures
 from missions.compare.robustness import SweepOutcome
 from missions.compare.seeds import stat, summarize
-from missions.compare.verdicts import Verdict
+from missions.compare.verdicts import DSC, Verdict
 from missions.metrics import SETTLE_BAND_M, WINDOW_START_S
 from missions.replay.document import Block, BulletList, Heading, Image, Paragraph, Table, render_html, render_markdown
 from missions.replay.figures import FigureResult
 from missions.replay.report import _versions
 from missions.replay.runs import NOISE, NOMINAL, UNCERTAIN
-
-_WHAT = {
-    "dsc": "the paper's SMC/DSC cascade (eq. 5, 8, 9/11, 12, 13; gains eq. 16)",
-    "backstepping": "integrator backstepping: the same cascade, the virtual controls differentiated analytically",
-    "cf-backstepping": "command-filtered backstepping (Farrell et al. 2009): DSC's filter lag, compensated errors",
-    "pid": "PX4 v1.14's cascade (position P, velocity PID, attitude P, rate PID), tuned for eq. 15",
-}
-_TERMS = {
-    "dsc": f"{TERM_COUNTS['dsc/theta_d_dot']} (theta_d_dot, eq. 11)",
-    "backstepping": f"{TERM_COUNTS['backstepping/nu1_dot']} / {TERM_COUNTS['backstepping/nu1_ddot']:,} "
-    "(first / second derivative of the virtual control)",
-    "cf-backstepping": "- (the command filter's states: no derivative taken)",
-    "pid": "- (no model inversion)",
-}
 
 
 @dataclass
@@ -194,7 +180,9 @@ def _controller_rows(controllers: Sequence[str]) -> list[list[str]]:
             where = f"{cls.__module__}.{cls.__qualname__}" if is_builtin(kind) else label(kind)
         except Exception as exc:  # noqa: BLE001 - shown, the report goes on
             where = f"cannot load: {exc}"
-        rows.append([label(kind), where, _WHAT.get(kind, "a user's controller"), _TERMS.get(kind, "-")])
+        declared = declaration_of(kind)
+        title, terms = (declared.title, declared.terms) if declared is not None else ("a user's controller", "-")
+        rows.append([label(kind), where, title, terms])
     return rows
 
 
@@ -244,7 +232,7 @@ def _blocks(
     )  # fmt: skip
     headers, rows = holds_rows(measures, settings.controllers, settings.scenarios)
     b.append(Table(headers, rows))
-    cannot = sorted({r[0] for r in rows if r[1] == label("dsc") and r[2] != "holds"})
+    cannot = sorted({r[0] for r in rows if r[1] == label(DSC) and r[2] != "holds"})
     if cannot:
         b.append(
             Paragraph(

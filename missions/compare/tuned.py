@@ -26,6 +26,7 @@ from missions.compare.measures import Measures
 from missions.compare.realistic import BASE
 from missions.compare.robustness import folder_name
 from missions.compare.seeds import stat, summarize
+from missions.controller_choice import DEFAULT_KIND
 from missions.replay.document import Block, Heading, Paragraph, Table
 
 #: The tuner's rung (a folder prefix under the tuned DIR) whose gains each realistic rung flies.
@@ -61,7 +62,7 @@ def gains_file(tuned_dir: Path, rung_key: str, controller: str) -> Path | None:
     if on is None:
         return None
     candidates = [tuned_dir / f"{on}-{folder_name(controller)}" / "gains.toml"]
-    if controller == "dsc":
+    if controller == DEFAULT_KIND:  # the DSC gains may also be the rung's own [gains]
         candidates.append(tuned_dir / on / "gains.toml")
     return next((p for p in candidates if p.is_file()), None)
 

@@ -21,12 +21,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from autopilot.control.backstepping import TERM_COUNTS
-from autopilot.control.registry import label
+from autopilot.control.declaration import Role
+from autopilot.control.registry import label, with_role
 from missions.compare.measures import Measures
 from missions.compare.robustness import SweepOutcome
 from missions.replay.runs import NOISE, NOMINAL, UNCERTAIN
 
-DSC = "dsc"
+#: The controller the claims are about (its declaration's role: the paper's DSC cascade).
+(DSC,) = with_role(Role.SUBJECT)
+#: The baselines claim 1 is judged against (integrator backstepping: the explosion of terms is its).
+TERMS_BASELINES: tuple[str, ...] = with_role(Role.TERMS_BASELINE)
 
 
 @dataclass(frozen=True)
@@ -116,9 +120,9 @@ def _margin_lo(sweeps: Sequence[SweepOutcome], kind: str, spec: str) -> float:
     return math.nan
 
 
-def verdict_terms(measures: Sequence[Measures]) -> Verdict:
+def verdict_terms(measures: Sequence[Measures], baseline: str) -> Verdict:
     dsc_cost = _cost(measures, DSC)
-    bs_cost = _cost(measures, "backstepping")
+    bs_cost = _cost(measures, baseline)
     t = TERM_COUNTS
     ratio = t["backstepping/nu1_ddot"] / t["dsc/theta_d_dot"]
     cost = ""
@@ -137,7 +141,7 @@ def verdict_terms(measures: Sequence[Measures]) -> Verdict:
         f"evaluate ({t['paper/theta_bar_ddot']:,} for the paper's eq. 8 differentiated twice, which also contains "
         "U2, U3, U4: an algebraic loop)." + cost
     )
-    return Verdict("terms", "backstepping", True, summary)
+    return Verdict("terms", baseline, True, summary)
 
 
 def _cost(measures: Sequence[Measures], kind: str) -> float:
@@ -208,12 +212,11 @@ def verdict_noise(measures: Sequence[Measures], sweeps: Sequence[SweepOutcome], 
 def all_verdicts(
     measures: Sequence[Measures], sweeps: Sequence[SweepOutcome], controllers: Sequence[str]
 ) -> list[Verdict]:
-    """Claim 1 (when backstepping is compared), then claims 2 and 3 against every controller but DSC."""
+    """Claim 1 (against each compared terms baseline: backstepping), then claims 2 and 3 against every
+    controller but DSC."""
     if DSC not in controllers:
         return []
-    out: list[Verdict] = []
-    if "backstepping" in controllers:
-        out.append(verdict_terms(measures))
+    out = [verdict_terms(measures, b) for b in controllers if b in TERMS_BASELINES]
     for b in controllers:
         if b != DSC:
             out.append(verdict_uncertainty(measures, sweeps, b))

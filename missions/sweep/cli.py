@@ -12,6 +12,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from autopilot.control.registry import scalar_path_note
 from dscquad.parameters import ParamError
 from missions.cli import add_controller_option
 from missions.sweep.execute import SweepError, SweepInterrupted, run_sweep, runs_per_hour
@@ -122,11 +123,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 + (f", {rate:,.0f} runs/hour" if rate == rate else "")
                 + f" -> {out / 'results.csv'}"
             )
-            if not spec.base.controller.is_dsc and result.engine == "batch":
-                print(
-                    f"  (the batch engine flies the DSC cascade only: {spec.base.controller.kind} flew on the "
-                    "scalar path)"
-                )
+            note = scalar_path_note(spec.base.controller.kind)
+            if note and result.engine == "batch":
+                print(f"  ({note})")
         if not args.no_report:
             from missions.sweep.report import write_report
 

@@ -30,91 +30,89 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, get_type_hints
 
 from autopilot.control.dsc import AxisGains, DscGains
+from autopilot.control.registry import DECLARATIONS, declaration_of, label, load_gains
+from autopilot.control.registry import resolve as resolve_controller
 from autopilot.estimator import EstimatorParams
-from dscquad.parameters import ParamError
+from autopilot.vehicle.gain_params import leaves, value_at
+from dscquad.parameters import Param, ParamError, ValueKind, field_param
+from missions.controller_choice import ControllerChoice, merged
 from missions.scenario import InitialState, PlantUncertainty, RunSettings, Scenario, sensor_rate_problem
 from sitl.esc import ActuatorParams
 from sitl.sensor_suite import PositionSource, SensorSuiteParams
 from sitl.sensors import NoiseParams
 from sitl.wind import WIND_KINDS, WindParams
 
-#: Value kinds a parameter can have.
-FLOAT, INT, BOOL, STR = "float", "int", "bool", "str"
+#: Value kinds a parameter can have (:class:`dscquad.parameters.ValueKind`, a str enum).
+FLOAT, INT, BOOL, STR = ValueKind.FLOAT, ValueKind.INT, ValueKind.BOOL, ValueKind.STR
 
 _AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 _AXIS_GROUPS: dict[str, tuple[str, ...]] = {**{a: (a,) for a in _AXES}, "xy": ("x", "y"), "attitude": ("roll", "pitch")}
 _NOISE_SDS = tuple(f.name for f in dataclasses.fields(NoiseParams) if f.name not in ("enabled", "seed"))
+#: The section of the DSC gains (the scenario's ``[gains]``); every other controller's gains have their own.
+DSC_SECTION = "gains"
+#: Section -> kind of the built-in controllers whose gains are ``[controller.gains]`` (all but DSC).
+CONTROLLER_SECTIONS: dict[str, str] = {d.section: d.kind for d in DECLARATIONS if d.section != DSC_SECTION}
 
 
 @dataclass(frozen=True)
 class ParamInfo:
-    """One path a sweep may set: its kind, unit, valid range and meaning."""
+    """One path a sweep may set: its descriptor (:class:`dscquad.parameters.Param`: kind, unit, range, meaning)."""
 
     path: str
-    kind: str
-    unit: str
-    lo: float | None
-    hi: float | None
-    doc: str
-    lo_open: bool = False
+    param: Param
     fixed_only: bool = False
-    choices: tuple[str, ...] = ()
+
+    @property
+    def kind(self) -> ValueKind:
+        return self.param.kind
+
+    @property
+    def unit(self) -> str:
+        return self.param.unit
+
+    @property
+    def lo(self) -> float | None:
+        return self.param.lo
+
+    @property
+    def hi(self) -> float | None:
+        return self.param.hi
+
+    @property
+    def doc(self) -> str:
+        return self.param.doc
+
+    @property
+    def choices(self) -> tuple[str, ...]:
+        return self.param.choices
 
     def expected(self) -> str:
-        if self.kind == BOOL:
-            return "true or false"
-        if self.kind == STR:
-            return f"one of {list(self.choices)}" if self.choices else "a string"
-        noun = "an integer" if self.kind == INT else "a number"
-        if self.lo is None or self.hi is None:
-            return noun
-        lo = "(" if self.lo_open else "["
-        a, b = (f"{int(v)}" if self.kind == INT else f"{v:g}" for v in (self.lo, self.hi))
-        unit = "" if self.unit == "1" else self.unit
-        return f"{noun} in {lo}{a}, {b}] {unit}".rstrip()
+        return self.param.expected()
 
     def check(self, value: Any, where: str) -> Any:
         """The value converted to the parameter's kind; ParamError naming ``where`` if it is wrong."""
-        if self.kind == BOOL:
-            if not isinstance(value, bool):
-                raise ParamError(f"{where}: expected {self.expected()}, got {value!r}")
-            return value
-        if self.kind == STR:
-            if not isinstance(value, str) or (self.choices and value not in self.choices):
-                raise ParamError(f"{where}: expected {self.expected()}, got {value!r}")
-            return value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ParamError(f"{where}: expected {self.expected()}, got {value!r}")
-        if self.kind == INT:
-            if isinstance(value, float):
-                if not value.is_integer():
-                    raise ParamError(f"{where}: expected {self.expected()}, got {value!r}")
-                value = int(value)
-        else:
-            value = float(value)
-        if not math.isfinite(value):
-            raise ParamError(f"{where}: expected {self.expected()}, got {value!r}")
-        if self.lo is not None and (value <= self.lo if self.lo_open else value < self.lo):
-            raise ParamError(f"{where} = {value!r}: expected {self.expected()}")
-        if self.hi is not None and value > self.hi:
-            raise ParamError(f"{where} = {value!r}: expected {self.expected()}")
-        return value
+        return self.param.convert(value, where)
 
 
-def _float_info(path: str, m: Mapping[str, Any]) -> ParamInfo:
-    """The path of a float field declared with :func:`dscquad.parameters.param` (its metadata ``m``)."""
-    return ParamInfo(path, FLOAT, m["unit"], m["lo"], m["hi"], m["doc"], m["lo_open"])
+def _info(
+    path: str, kind: ValueKind, unit: str, lo: float | None, hi: float | None, doc: str, choices: tuple[str, ...] = ()
+) -> ParamInfo:
+    return ParamInfo(path, Param(kind, unit, lo, hi, doc, choices=choices))
 
 
 def _from_field(path: str, cls: type, name: str) -> ParamInfo:
+    """The path of a field declared with :func:`dscquad.parameters.param` (a float)."""
     for f in dataclasses.fields(cls):
         if f.name == name:
-            return _float_info(path, f.metadata)
+            p = field_param(f, float)
+            if p is None:
+                raise KeyError(name)
+            return ParamInfo(path, p)
     raise KeyError(name)
 
 
@@ -127,77 +125,94 @@ SENSOR_LEVEL_SECTIONS = ("sensors", "estimator")
 def _fields_of(prefix: str, obj: Any) -> list[ParamInfo]:
     """One path per float, int or bool field of the dataclass instance ``obj`` (enums have no path)."""
     out = []
+    hints = get_type_hints(type(obj))
     for f in dataclasses.fields(obj):
-        value, m = getattr(obj, f.name), f.metadata
-        path = f"{prefix}.{f.name}"
-        if isinstance(value, bool):
-            out.append(ParamInfo(path, BOOL, "", None, None, m.get("doc", f.name.replace("_", " "))))
-        elif isinstance(value, int) and not isinstance(value, enum.Enum):
-            lo, hi = (m["lo"], m["hi"]) if m else (0, 2**63 - 1)
-            out.append(ParamInfo(path, INT, m.get("unit", ""), lo, hi, m.get("doc", f.name.replace("_", " "))))
-        elif isinstance(value, float) and m:
-            out.append(_float_info(path, m))
+        value = getattr(obj, f.name)
+        if isinstance(value, enum.Enum) or (isinstance(value, float) and "unit" not in f.metadata):
+            continue
+        hint = bool if isinstance(value, bool) else int if isinstance(value, int) else hints.get(f.name)
+        p = field_param(f, hint)
+        if p is not None:
+            out.append(ParamInfo(f"{prefix}.{f.name}", p))
     return out
 
 
-def _registry() -> dict[str, ParamInfo]:
-    reg: dict[str, ParamInfo] = {}
-
-    def add(info: ParamInfo) -> None:
-        reg[info.path] = info
-
-    for name in ("duration_s", "dt_s"):
-        add(dataclasses.replace(_from_field(f"scenario.{name}", RunSettings, name), fixed_only=True))
-    for name in ("mass_scale", "inertia_scale"):
-        add(_from_field(f"plant.{name}", PlantUncertainty, name))
-    add(ParamInfo("wind.kind", STR, "", None, None, "wind field kind", choices=WIND_KINDS))
+def _scenario_paths() -> list[ParamInfo]:
+    """The run, plant, wind, noise and initial-state paths."""
+    out = [
+        dataclasses.replace(_from_field(f"scenario.{name}", RunSettings, name), fixed_only=True)
+        for name in ("duration_s", "dt_s")
+    ]
+    out += [_from_field(f"plant.{name}", PlantUncertainty, name) for name in ("mass_scale", "inertia_scale")]
+    out.append(_info("wind.kind", STR, "", None, None, "wind field kind", choices=WIND_KINDS))
     for name in ("north_m_s", "east_m_s", "down_m_s", "onset_s", "gust_duration_s"):
-        add(_from_field(f"wind.{name}", WindParams, name))
-    add(ParamInfo("wind.speed_m_s", FLOAT, "m/s", 0.0, 100.0, "horizontal wind speed (polar form)"))
-    add(
-        ParamInfo(
-            "wind.direction_deg", FLOAT, "deg", -360.0, 360.0, "direction the wind blows towards, clockwise from north"
-        )
-    )
-    add(ParamInfo("noise.enabled", BOOL, "", None, None, "sensor noise on"))
-    add(ParamInfo("noise.seed", INT, "", 0, 2**63 - 1, "noise generator seed"))
-    for name in _NOISE_SDS:
-        add(_from_field(f"noise.{name}", NoiseParams, name))
-    add(ParamInfo("noise.scale", FLOAT, "1", 0.0, 1e3, "every noise SD of the base scenario times this"))
-    for f in dataclasses.fields(InitialState):
-        add(_from_field(f"initial.{f.name}", InitialState, f.name))
-    add(ParamInfo("initial.offset_m", FLOAT, "m", 0.0, 1e4, "horizontal start offset from the origin (polar form)"))
-    add(
-        ParamInfo(
-            "initial.offset_direction_deg", FLOAT, "deg", -360.0, 360.0, "direction of the start offset, from north"
-        )
-    )
+        out.append(_from_field(f"wind.{name}", WindParams, name))
+    out.append(_info("wind.speed_m_s", FLOAT, "m/s", 0.0, 100.0, "horizontal wind speed (polar form)"))
+    doc = "direction the wind blows towards, clockwise from north"
+    out.append(_info("wind.direction_deg", FLOAT, "deg", -360.0, 360.0, doc))
+    out.append(_info("noise.enabled", BOOL, "", None, None, "sensor noise on"))
+    out.append(_info("noise.seed", INT, "", 0, 2**63 - 1, "noise generator seed"))
+    out += [_from_field(f"noise.{name}", NoiseParams, name) for name in _NOISE_SDS]
+    out.append(_info("noise.scale", FLOAT, "1", 0.0, 1e3, "every noise SD of the base scenario times this"))
+    out += [_from_field(f"initial.{f.name}", InitialState, f.name) for f in dataclasses.fields(InitialState)]
+    doc = "horizontal start offset from the origin (polar form)"
+    out.append(_info("initial.offset_m", FLOAT, "m", 0.0, 1e4, doc))
+    doc = "direction of the start offset, from north"
+    out.append(_info("initial.offset_direction_deg", FLOAT, "deg", -360.0, 360.0, doc))
+    return out
+
+
+def _dsc_gain_paths() -> list[ParamInfo]:
+    """The DSC gains of ``[gains]``, with the axis groups and ``gains.tau_s``."""
+    out = []
     for group, members in _AXIS_GROUPS.items():
         for f in dataclasses.fields(AxisGains):
             info = _from_field(f"gains.{group}.{f.name}", AxisGains, f.name)
             if len(members) > 1:
-                info = dataclasses.replace(info, doc=f"{info.doc}, axes {' and '.join(members)} together")
-            add(info)
-    for name in ("tau_theta_s", "tau_phi_s", "max_tilt_rad"):
-        add(_from_field(f"gains.{name}", DscGains, name))
+                doc = f"{info.doc}, axes {' and '.join(members)} together"
+                info = dataclasses.replace(info, param=dataclasses.replace(info.param, doc=doc))
+            out.append(info)
+    out += [_from_field(f"gains.{name}", DscGains, name) for name in ("tau_theta_s", "tau_phi_s", "max_tilt_rad")]
     tau = _from_field("gains.tau_s", DscGains, "tau_theta_s")
-    add(dataclasses.replace(tau, doc="DSC time constant: tau_theta and tau_phi together (eq. 9)"))
-    for info in _fields_of("actuators", ActuatorParams()):
-        add(info)
+    doc = "DSC time constant: tau_theta and tau_phi together (eq. 9)"
+    out.append(dataclasses.replace(tau, param=dataclasses.replace(tau.param, doc=doc)))
+    return out
+
+
+def _controller_gain_paths() -> list[ParamInfo]:
+    """Every other built-in controller's gains, ``SECTION.FIELD`` as its declaration says (``pid.pos_xy_p``),
+    in the words of its ``[controller.gains]`` table."""
+    out = []
+    for decl in DECLARATIONS:
+        if decl.section == DSC_SECTION:
+            continue
+        wanted = decl.sweepable
+        for path, p in leaves(resolve_controller(decl.kind).Gains):
+            name = ".".join(path)
+            if wanted is None or name in wanted:
+                out.append(ParamInfo(f"{decl.section}.{name}", p))
+    return out
+
+
+def _vehicle_paths() -> list[ParamInfo]:
+    """The actuators', the sensors' and the estimator's paths."""
+    out = _fields_of("actuators", ActuatorParams())
     lag = _from_field("actuators.motor_time_constant_s", ActuatorParams, "motor_time_constant_up_s")
-    add(dataclasses.replace(lag, doc="motor lag time constant, rising and falling together (0: the ideal motor)"))
+    doc = "motor lag time constant, rising and falling together (0: the ideal motor)"
+    out.append(dataclasses.replace(lag, param=dataclasses.replace(lag.param, doc=doc)))
     sources = tuple(p.value for p in PositionSource)
-    doc = "what tells the vehicle where it is"
-    add(ParamInfo("sensors.position_source", STR, "", None, None, doc, choices=sources))
+    out.append(_info("sensors.position_source", STR, "", None, None, "what tells the vehicle where it is", sources))
     suite = SensorSuiteParams()
-    for info in _fields_of("sensors", suite):  # baro_enabled, mag_enabled
-        add(info)
+    out += _fields_of("sensors", suite)  # baro_enabled, mag_enabled
     for table in SENSOR_TABLES:
-        for info in _fields_of(f"sensors.{table}", getattr(suite, table)):
-            add(info)
-    for info in _fields_of("estimator", EstimatorParams()):
-        add(info)
-    return reg
+        out += _fields_of(f"sensors.{table}", getattr(suite, table))
+    out += _fields_of("estimator", EstimatorParams())
+    return out
+
+
+def _registry() -> dict[str, ParamInfo]:
+    infos = _scenario_paths() + _dsc_gain_paths() + _vehicle_paths() + _controller_gain_paths()
+    return {info.path: info for info in infos}
 
 
 PARAMS: Mapping[str, ParamInfo] = _registry()
@@ -244,6 +259,19 @@ def check_conflicts(paths: set[str], where: str) -> None:
                         )
 
 
+def check_controller_paths(paths: set[str], kind: str) -> None:
+    """Refuse a gain path of a controller other than ``kind``, the one that flies the runs (ParamError)."""
+    own = declaration_of(kind)
+    section = own.section if own is not None else None
+    for path in sorted(paths):
+        head = path.split(".", 1)[0]
+        if head == section or (head != DSC_SECTION and head not in CONTROLLER_SECTIONS):
+            continue
+        theirs = "the DSC gains ([gains])" if head == DSC_SECTION else f"the {CONTROLLER_SECTIONS[head]} gains"
+        own_paths = f"its own gains ({section}.*)" if section is not None else "no gain path (a user's class)"
+        raise ParamError(f"{path!r} varies {theirs} but the runs are flown by {label(kind)!r}; expected {own_paths}")
+
+
 def apply(base: Scenario, values: Mapping[str, Any]) -> Scenario:
     """``base`` with ``values`` (path -> value, already checked by :func:`lookup`/``check``) applied.
 
@@ -253,7 +281,7 @@ def apply(base: Scenario, values: Mapping[str, Any]) -> Scenario:
     for path, value in values.items():
         section, _, rest = path.partition(".")
         sections.setdefault(section, {})[rest] = value
-    sc = base
+    sc = _apply_controller_gains(base, sections)
     if "scenario" in sections:
         sc = dataclasses.replace(sc, run=dataclasses.replace(sc.run, **sections["scenario"]))
     if "plant" in sections:
@@ -276,6 +304,27 @@ def apply(base: Scenario, values: Mapping[str, Any]) -> Scenario:
         sc = dataclasses.replace(sc, sensors=dataclasses.replace(sc.sensors, suite=suite))
     if "estimator" in sections:
         sc = dataclasses.replace(sc, estimator=dataclasses.replace(sc.estimator, **sections["estimator"]))
+    return sc
+
+
+def _apply_controller_gains(base: Scenario, sections: Mapping[str, dict[str, Any]]) -> Scenario:
+    """``base`` with the gains of its (non-DSC) controller's section written into ``[controller.gains]``."""
+    sc = base
+    for section, kind in CONTROLLER_SECTIONS.items():
+        if section not in sections:
+            continue
+        if sc.controller.kind != kind:
+            raise ParamError(f"{section}.*: the {kind} gains, but the runs are flown by {label(sc.controller.kind)!r}")
+        table: dict[str, Any] = {}
+        for dotted, value in sections[section].items():
+            *heads, leaf = dotted.split(".")
+            node = table
+            for head in heads:
+                node = node.setdefault(head, {})
+            node[leaf] = value
+        new = merged(dict(sc.controller.gains_table or {}), table)
+        load_gains(resolve_controller(kind), new, f"[controller.gains] ({section}.*)")  # the ranges, checked now
+        sc = dataclasses.replace(sc, controller=ControllerChoice(kind, new))
     return sc
 
 
@@ -352,40 +401,64 @@ def _gains(g: DscGains, ch: dict[str, Any]) -> DscGains:
 def base_value(base: Scenario, path: str) -> Any:
     """The value ``path`` has in ``base`` (for marking the nominal point in plots)."""
     section, _, rest = path.partition(".")
-    if section == "scenario":
-        return getattr(base.run, rest)
-    if section == "plant":
-        return getattr(base.plant_uncertainty, rest)
-    if section == "wind":
-        w = base.wind
-        if rest == "speed_m_s":
-            return math.hypot(w.north_m_s, w.east_m_s)
-        if rest == "direction_deg":
-            return math.degrees(math.atan2(w.east_m_s, w.north_m_s))
-        return getattr(w, rest)
-    if section == "noise":
-        return 1.0 if rest == "scale" else getattr(base.noise, rest)
-    if section == "sensors":
-        head, _, field = rest.partition(".")
-        if not field:
-            return base.sensors.suite.position_source.value
-        return getattr(getattr(base.sensors.suite, head), field)
-    if section == "estimator":
-        return getattr(base.estimator, rest)
-    if section == "actuators":
-        a = base.actuators
-        return a.motor_time_constant_up_s if rest == "motor_time_constant_s" else getattr(a, rest)
-    if section == "initial":
-        i = base.initial
-        if rest == "offset_m":
-            return math.hypot(i.north_m, i.east_m)
-        if rest == "offset_direction_deg":
-            return math.degrees(math.atan2(i.east_m, i.north_m))
-        return getattr(i, rest)
+    if section in CONTROLLER_SECTIONS:
+        kind = CONTROLLER_SECTIONS[section]
+        table = base.controller.gains_table if base.controller.kind == kind else None
+        gains = load_gains(resolve_controller(kind), table)
+        return value_at(gains, tuple(rest.split(".")))
+    return _BASE_VALUES[section](base, rest)
+
+
+def _polar_base(n: float, e: float, rest: str, speed: str, direction: str) -> float | None:
+    if rest == speed:
+        return math.hypot(n, e)
+    if rest == direction:
+        return math.degrees(math.atan2(e, n))
+    return None
+
+
+def _wind_base(base: Scenario, rest: str) -> Any:
+    w = base.wind
+    polar = _polar_base(w.north_m_s, w.east_m_s, rest, "speed_m_s", "direction_deg")
+    return polar if polar is not None else getattr(w, rest)
+
+
+def _initial_base(base: Scenario, rest: str) -> Any:
+    i = base.initial
+    polar = _polar_base(i.north_m, i.east_m, rest, "offset_m", "offset_direction_deg")
+    return polar if polar is not None else getattr(i, rest)
+
+
+def _sensors_base(base: Scenario, rest: str) -> Any:
+    head, _, field = rest.partition(".")
+    if not field:
+        return base.sensors.suite.position_source.value
+    return getattr(getattr(base.sensors.suite, head), field)
+
+
+def _actuators_base(base: Scenario, rest: str) -> Any:
+    a = base.actuators
+    return a.motor_time_constant_up_s if rest == "motor_time_constant_s" else getattr(a, rest)
+
+
+def _dsc_gains_base(base: Scenario, rest: str) -> Any:
     head, _, field = rest.partition(".")
     if field:
         return getattr(getattr(base.gains, _AXIS_GROUPS[head][0]), field)
     return base.gains.tau_theta_s if head == "tau_s" else getattr(base.gains, head)
+
+
+_BASE_VALUES: dict[str, Callable[[Scenario, str], Any]] = {
+    "scenario": lambda base, rest: getattr(base.run, rest),
+    "plant": lambda base, rest: getattr(base.plant_uncertainty, rest),
+    "wind": _wind_base,
+    "noise": lambda base, rest: 1.0 if rest == "scale" else getattr(base.noise, rest),
+    "sensors": _sensors_base,
+    "estimator": lambda base, rest: getattr(base.estimator, rest),
+    "actuators": _actuators_base,
+    "initial": _initial_base,
+    DSC_SECTION: _dsc_gains_base,
+}
 
 
 def describe() -> list[tuple[str, str, str]]:

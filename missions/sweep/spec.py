@@ -29,7 +29,17 @@ import numpy as np
 from dscquad.parameters import ParamError, load, param
 from dscquad.tomlfile import TomlFileError, parse_toml, read_toml
 from missions.scenario import Scenario, ScenarioError, load_scenario, resolve, with_controller
-from missions.sweep.paths import BOOL, INT, SENSOR_LEVEL_SECTIONS, STR, ParamInfo, apply, check_conflicts, lookup
+from missions.sweep.paths import (
+    BOOL,
+    INT,
+    SENSOR_LEVEL_SECTIONS,
+    STR,
+    ParamInfo,
+    apply,
+    check_conflicts,
+    check_controller_paths,
+    lookup,
+)
 
 SWEEP_DIR = Path(__file__).resolve().parent.parent / "sweeps"
 DISTS = ("uniform", "loguniform", "normal", "integers", "choice")
@@ -403,12 +413,7 @@ def _parse(
             raise ParamError(f"[[axis]] #{i + 1}: {ax.param!r} is also in [fixed]; expected it in one place")
         axes.append(ax)
     check_conflicts(set(fixed) | set(infos), "[fixed] and [[axis]]")
-    gain_paths = sorted(p for p in set(fixed) | set(infos) if p.startswith("gains."))
-    if gain_paths and not base0.controller.is_dsc:
-        raise ParamError(
-            f"{gain_paths[0]!r} varies the DSC gains ([gains]) but the runs are flown by "
-            f"{base0.controller.kind!r}; expected no gains.* path, or the dsc controller"
-        )
+    check_controller_paths(set(fixed) | set(infos), base0.controller.kind)
     random_axes = [a for a in axes if a.random]
     if settings.samples > 1 and not random_axes:
         raise ParamError(
