@@ -3,7 +3,7 @@
     python docs/tune_pid.py [--scales 1,1.25,...]
 
 One knob: the bandwidth factor k applied to PX4's defaults scaled to this
-airframe (:func:`autopilot.control.pid.bandwidth_scaled`, every loop k times
+airframe (:func:`autopilot.control.pid_tuning.bandwidth_scaled`, every loop k times
 faster, the ratios between loops kept).  For each k the script flies the
 built-in scenarios nominal, noise, offset-start, wind and mass35-inertia15 for
 their 20 s and prints the largest horizontal and vertical errors over [3, 20] s
@@ -12,7 +12,7 @@ and the fraction of steps at which the allocation saturated.
 Criterion: the largest k on the grid for which the noise scenario (the paper's
 Section V-B3 with our N1 levels) saturates the allocation on no more steps than
 the paper's DSC cascade does there.  That k is
-:data:`autopilot.control.pid.TUNED_BANDWIDTH_SCALE`.
+:data:`autopilot.control.pid_tuning.TUNED_BANDWIDTH_SCALE`.
 """
 
 from __future__ import annotations
@@ -25,7 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from autopilot.control.base import Controller  # noqa: E402
 from autopilot.control.dsc import DscController  # noqa: E402
-from autopilot.control.pid import PidController, bandwidth_scaled, px4_defaults  # noqa: E402
+from autopilot.control.pid import PidController  # noqa: E402
+from autopilot.control.pid_tuning import bandwidth_scaled, px4_defaults  # noqa: E402
 from missions.scenario import load_scenario  # noqa: E402
 from sitl.model import ModelDiverged  # noqa: E402
 from sitl.simulator import Simulator  # noqa: E402

@@ -37,7 +37,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from autopilot.control.pid import PidGains, px4_defaults  # noqa: E402
+from autopilot.control.pid import PidGains  # noqa: E402
+from autopilot.control.pid_tuning import px4_defaults  # noqa: E402
 
 DT_S = 0.002
 PLANTS = {"ideal": 0.0, "realistic": 0.025}

@@ -31,14 +31,8 @@ from autopilot.control.backstepping import (
 from autopilot.control.base import Controller, ControlOutput
 from autopilot.control.cf_backstepping import CfBacksteppingController
 from autopilot.control.dsc import DscController, DscGains
-from autopilot.control.pid import (
-    MARGIN_SCALES,
-    TUNED_BANDWIDTH_SCALE,
-    PidController,
-    PidGains,
-    bandwidth_scaled,
-    px4_defaults,
-)
+from autopilot.control.pid import PidController, PidGains
+from autopilot.control.pid_tuning import MARGIN_SCALES, TUNED_BANDWIDTH_SCALE, bandwidth_scaled, px4_defaults
 from autopilot.control.registry import (
     KINDS,
     ControllerInterfaceError,

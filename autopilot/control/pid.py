@@ -24,23 +24,21 @@ thrust estimator), and all loops run at the control rate (500 Hz).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 from autopilot.control.base import ControlOutput, allocate, applied_u
 from autopilot.control.declaration import ControllerDeclaration, builtin
 from autopilot.control.filters import butterworth2_coefficients, butterworth2_rest, butterworth2_step
 from autopilot.control.hover_thrust import HoverThrustEstimator, HteParams
-from autopilot.control.px4_math import body_axes, constrain_xy, limit_tilt, quat_from_dcm
-from dscquad.conventions import quat_mul
+from autopilot.control.pid_stages import attitude_setpoint, rate_setpoint, thrust_setpoint
+from autopilot.control.px4_math import constrain_xy
 from dscquad.parameters import check, param
 from dscquad.quadrotor import QuadrotorParams
 from dscquad.types import MotorCommand, Reference, VehicleState
 
 #: RateControl::updateIntegral: the I term fades with the rate error (400 deg/s gives zero).
 _I_FACTOR_RATE_RAD_S = math.radians(400.0)
-#: AttitudeControl::update: qd_red is unusable when the two thrust axes are (nearly) opposite.
-_ANTIPARALLEL = 1.0 - 1e-5
 
 
 @dataclass(frozen=True)
@@ -138,87 +136,6 @@ class PidGains:
                 from dscquad.parameters import ParamError
 
                 raise ParamError(f"{name} = {getattr(self, name)!r}: expected true or false")
-
-
-#: The bandwidth factor of the first tuning (docs/controllers.md, "Tuning for eq. 15"): preset
-#: ``eq15-k2.75`` is bandwidth_scaled(px4_defaults(), TUNED_BANDWIDTH_SCALE), rounded to 4 digits,
-#: without the gyro filter and the hover-thrust estimator, with a first-order D-term filter.
-TUNED_BANDWIDTH_SCALE = 2.75
-
-#: The per-loop factors of the margin-based tuning (docs/controllers.md, "Tuning by margins";
-#: ``docs/tune_pid_margins.py`` derives them): PidGains() is px4_defaults() with each loop's P gains
-#: times its factor and I gains times its square, PX4's filters, rounded to 4 digits.
-MARGIN_SCALES = {"rate": 1.9, "attitude": 1.95, "velocity": 2.8, "position": 1.95}
-
-
-def px4_defaults(model: QuadrotorParams | None = None) -> PidGains:
-    """PX4 v1.14's default parameters in this cascade's units, before tuning (docs/controllers.md).
-
-    Position and velocity gains are PX4's as they are (PX4 already states them
-    in m/s per m and m/s^2 per m/s).  Rate gains are PX4's normalised torque per
-    rad/s times alpha_max = l k_f w_max^2 / I_x (roll, pitch) or
-    2 k_m w_max^2 / I_z (yaw): the angular acceleration full torque gives this
-    airframe (161 rad/s^2 and 80.5 rad/s^2 for eq. 14).
-    """
-    m = model if model is not None else QuadrotorParams()
-    a_xy = m.arm_m * m.k_f_n_s2 * m.omega_max_rad_s**2 / m.ixx_kg_m2
-    a_z = 2.0 * m.k_m_nm_s2 * m.omega_max_rad_s**2 / m.izz_kg_m2
-    return PidGains(
-        pos_xy_p=0.95,
-        pos_z_p=1.0,
-        vel_xy_p=1.8,
-        vel_xy_i=0.4,
-        vel_xy_d=0.2,
-        vel_z_p=4.0,
-        vel_z_i=2.0,
-        vel_z_d=0.0,
-        vel_deriv_lp_hz=5.0,
-        att_roll_p=6.5,
-        att_pitch_p=6.5,
-        att_yaw_p=2.8,
-        rate_roll_p=0.15 * a_xy,
-        rate_roll_i=0.2 * a_xy,
-        rate_roll_d=0.003 * a_xy,
-        rate_roll_int_lim_rad_s2=0.3 * a_xy,
-        rate_pitch_p=0.15 * a_xy,
-        rate_pitch_i=0.2 * a_xy,
-        rate_pitch_d=0.003 * a_xy,
-        rate_pitch_int_lim_rad_s2=0.3 * a_xy,
-        rate_yaw_p=0.2 * a_z,
-        rate_yaw_i=0.1 * a_z,
-        rate_yaw_d=0.0,
-        rate_yaw_int_lim_rad_s2=0.3 * a_z,
-        rate_deriv_lp_hz=30.0,
-    )
-
-
-def bandwidth_scaled(gains: PidGains, k: float) -> PidGains:
-    """Every loop k times faster, the ratios between loops kept (the tuning procedure's one knob).
-
-    P gains (1/s) and filter cut-offs scale by k, I gains (1/s^2) by k^2; the
-    dimensionless D gains, the limits and the integrator limits stay.
-    """
-    g = gains
-    return replace(
-        g,
-        pos_xy_p=g.pos_xy_p * k,
-        pos_z_p=g.pos_z_p * k,
-        vel_xy_p=g.vel_xy_p * k,
-        vel_xy_i=g.vel_xy_i * k * k,
-        vel_z_p=g.vel_z_p * k,
-        vel_z_i=g.vel_z_i * k * k,
-        vel_deriv_lp_hz=g.vel_deriv_lp_hz * k,
-        att_roll_p=g.att_roll_p * k,
-        att_pitch_p=g.att_pitch_p * k,
-        att_yaw_p=g.att_yaw_p * k,
-        rate_roll_p=g.rate_roll_p * k,
-        rate_roll_i=g.rate_roll_i * k * k,
-        rate_pitch_p=g.rate_pitch_p * k,
-        rate_pitch_i=g.rate_pitch_i * k * k,
-        rate_yaw_p=g.rate_yaw_p * k,
-        rate_yaw_i=g.rate_yaw_i * k * k,
-        rate_deriv_lp_hz=g.rate_deriv_lp_hz * k,
-    )
 
 
 def _lowpass_alpha(cutoff_hz: float, dt: float) -> float:
@@ -339,121 +256,86 @@ class PidController:
         vs_n, vs_e = constrain_xy(pv_n, pv_e, ref.v_north_m_s, ref.v_east_m_s, g.vel_xy_max_m_s)
         vs_d = ref.v_down_m_s + g.pos_z_p * (ref.down_m - d)
         vs_d = min(max(vs_d, -g.vel_up_max_m_s), g.vel_down_max_m_s)
+        vdot = self._velocity_derivative(dt, advance, vn, ve, vd)
 
-        # Velocity derivative: BlockDerivative, a low-passed finite difference, 0 on the first sample.
+        # --- PositionControl::_velocityControl: PID on velocity plus the acceleration feed-forward.
+        vi = self._vel_int
+        ac_n = ref.a_north_m_s2 + g.vel_xy_p * (vs_n - vn) + vi[0] - g.vel_xy_d * vdot[0]
+        ac_e = ref.a_east_m_s2 + g.vel_xy_p * (vs_e - ve) + vi[1] - g.vel_xy_d * vdot[1]
+        ac_d = ref.a_down_m_s2 + g.vel_z_p * (vs_d - vd) + vi[2] - g.vel_z_d * vdot[2]
+
+        # --- PositionControl::_accelerationControl and the saturations: the thrust vector.
+        u1_full = 4.0 * m.k_f_n_s2 * m.omega_max_rad_s**2
+        ev0 = (vs_n - vn, vs_e - ve, vs_d - vd)
+        thrust, raw, limited, (ev_n, ev_e, ev_d) = thrust_setpoint(
+            g, u1_full, self._t_hover_n, grav, (ac_n, ac_e, ac_d), ev0
+        )
+        if advance:
+            self._acc_sp_down = ac_d
+            vz = min(max(vi[2] + ev_d * g.vel_z_i * dt, -grav), grav)  # limit thrust integral
+            self._vel_int_next = (vi[0] + ev_n * g.vel_xy_i * dt, vi[1] + ev_e * g.vel_xy_i * dt, vz)
+
+        # --- ControlMath::thrustToAttitude, then AttitudeControl::update: the body-rate setpoint.
+        u1, bzd, qd, theta_d, phi_d, theta_bar, phi_bar = attitude_setpoint(thrust, raw, limited, ref.yaw_rad)
+        rs_x, rs_y, rs_z = rate_setpoint(g, phi, th, psi, bzd, qd, ref.yaw_rate_rad_s)
+
+        # --- RateControl::update: PID on the body rates, D on the measured angular acceleration.
+        wdot = self._filter_rates(dt, last is None, p, q, r)
+        if advance:
+            self._rate_prev = (p, q, r)
+        pf, qf, rf = self._rate_filt
+        ri = self._rate_int
+        er = (rs_x - pf, rs_y - qf, rs_z - rf)
+        al_x = g.rate_roll_p * er[0] + ri[0] - g.rate_roll_d * wdot[0]
+        al_y = g.rate_pitch_p * er[1] + ri[1] - g.rate_pitch_d * wdot[1]
+        al_z = g.rate_yaw_p * er[2] + ri[2] - g.rate_yaw_d * wdot[2]
+        if advance:
+            self._integrate_rates(er, ri, dt)
+
+        # Torque = I alpha on the nominal model; eq. 2 takes [U2 l, U3 l, U4].
+        arm = m.arm_m
+        u2 = m.ixx_kg_m2 * al_x / arm
+        u3 = m.iyy_kg_m2 * al_y / arm
+        u4 = m.izz_kg_m2 * al_z
+        speeds, clipped = allocate(m, u1, u2, u3, u4)
+        if advance:
+            self._after_allocation(speeds, clipped, u2, u3, u4)
+
+        return ControlOutput(
+            MotorCommand(state.time_us, *speeds),
+            u1,
+            u2,
+            u3,
+            u4,
+            theta_bar,
+            phi_bar,
+            theta_d,
+            phi_d,
+            clipped,
+            (vs_n, vs_e, vs_d, ac_n, ac_e, ac_d, rs_x, rs_y, rs_z, vi[0], vi[1], vi[2], ri[0], ri[1], ri[2])
+            + (pf, qf, rf, self._hte.hover_thrust),
+        )
+
+    def _velocity_derivative(self, dt: float, advance: bool, vn: float, ve: float, vd: float) -> list[float]:
+        """BlockDerivative: a low-passed finite difference of the velocity, 0 on the first sample."""
         vdot = self._vel_dot
         if dt > 0.0:
-            a = _lowpass_alpha(g.vel_deriv_lp_hz, dt)
+            a = _lowpass_alpha(self.gains.vel_deriv_lp_hz, dt)
             pn, pe, pd = self._vel_prev
             vdot[0] += a * ((vn - pn) / dt - vdot[0])
             vdot[1] += a * ((ve - pe) / dt - vdot[1])
             vdot[2] += a * ((vd - pd) / dt - vdot[2])
         if advance:
             self._vel_prev = (vn, ve, vd)
+        return vdot
 
-        # --- PositionControl::_velocityControl: PID on velocity plus the acceleration feed-forward.
-        vi = self._vel_int
-        ev_n, ev_e, ev_d = vs_n - vn, vs_e - ve, vs_d - vd
-        ac_n = ref.a_north_m_s2 + g.vel_xy_p * ev_n + vi[0] - g.vel_xy_d * vdot[0]
-        ac_e = ref.a_east_m_s2 + g.vel_xy_p * ev_e + vi[1] - g.vel_xy_d * vdot[1]
-        ac_d = ref.a_down_m_s2 + g.vel_z_p * ev_d + vi[2] - g.vel_z_d * vdot[2]
-
-        # --- PositionControl::_accelerationControl: body z from the acceleration, tilt limit, thrust.
-        u1_full = 4.0 * m.k_f_n_s2 * m.omega_max_rad_s**2
-        t_hover = self._t_hover_n  # the estimator's (MPC_USE_HTE) or the nominal model's m g
-        t_min = max(g.thrust_min_frac, 1e-3) * u1_full  # PX4 keeps a tiny minimum to infer the direction
-        t_max = g.thrust_max_frac * u1_full
-        zsf = grav if g.acc_decouple else grav - ac_d  # -(z specific force)
-        nb = math.sqrt(ac_n * ac_n + ac_e * ac_e + zsf * zsf)
-        raw = (-ac_n / nb, -ac_e / nb, zsf / nb)
-        bz = limit_tilt(raw, g.tilt_max_rad)
-        limited = bz is not raw
-        coll = min((ac_d * (t_hover / grav) - t_hover) / bz[2], -t_min)  # negative: up
-        tx, ty, tz = bz[0] * coll, bz[1] * coll, bz[2] * coll
-
-        # Vertical anti-windup, then vertical-priority saturation keeping a horizontal margin.
-        if (tz >= -t_min and ev_d >= 0.0) or (tz <= -t_max and ev_d <= 0.0):
-            ev_d = 0.0
-        txy = math.sqrt(tx * tx + ty * ty)
-        t_h = min(txy, g.thrust_xy_margin_frac * u1_full)
-        tz_max = math.sqrt(max(t_max * t_max - t_h * t_h, 0.0))
-        if tz < -tz_max:
-            tz, limited = -tz_max, True
-        rem = t_max * t_max - tz * tz
-        txy_max = math.sqrt(rem) if rem > 0.0 else 0.0
-        if txy > txy_max:
-            tx, ty, limited = tx / txy * txy_max, ty / txy * txy_max, True
-        # Tracking anti-windup on the horizontal integrator (Rundqwist 1990, as PX4).
-        prod = grav / t_hover
-        pa_n, pa_e = tx * prod, ty * prod
-        if ac_n * ac_n + ac_e * ac_e > pa_n * pa_n + pa_e * pa_e:
-            arw = 2.0 / g.vel_xy_p
-            ev_n -= arw * (ac_n - pa_n)
-            ev_e -= arw * (ac_e - pa_e)
-        if advance:
-            self._acc_sp_down = ac_d
-            vz = min(max(vi[2] + ev_d * g.vel_z_i * dt, -grav), grav)  # limit thrust integral
-            self._vel_int_next = (vi[0] + ev_n * g.vel_xy_i * dt, vi[1] + ev_e * g.vel_xy_i * dt, vz)
-
-        # --- ControlMath::thrustToAttitude: the attitude setpoint from -thrust and the yaw setpoint.
-        u1 = math.sqrt(tx * tx + ty * ty + tz * tz)
-        bzd = (-tx / u1, -ty / u1, -tz / u1)
-        (x0, x1, x2), (y0, y1, y2), (z0, z1, z2) = body_axes(bzd, ref.yaw_rad)
-        qd = quat_from_dcm(x0, y0, z0, x1, y1, z1, x2, y2, z2)
-        theta_d = math.asin(max(-1.0, min(1.0, -x2)))  # Euler angles of the setpoint, for the log
-        phi_d = math.atan2(y2, z2)
-        if not limited:
-            theta_bar, phi_bar = theta_d, phi_d
-        else:  # what the velocity loop asked for before the tilt limit and the thrust saturation
-            (_, _, rx2), (_, _, ry2), _ = body_axes(raw, ref.yaw_rad)
-            theta_bar = math.asin(max(-1.0, min(1.0, -rx2)))
-            phi_bar = math.atan2(ry2, raw[2])
-
-        # --- AttitudeControl::update: reduced (tilt) attitude first, yaw weighted.
-        sf, cf = math.sin(0.5 * phi), math.cos(0.5 * phi)
-        st, ct = math.sin(0.5 * th), math.cos(0.5 * th)
-        sp, cp = math.sin(0.5 * psi), math.cos(0.5 * psi)
-        qv = (
-            cf * ct * cp + sf * st * sp,
-            sf * ct * cp - cf * st * sp,
-            cf * st * cp + sf * ct * sp,
-            cf * ct * sp - sf * st * cp,
-        )  # Z-Y-X Euler -> quaternion, body to world
-        qw, qx, qy, qz = qv
-        ez = (2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), qw * qw - qx * qx - qy * qy + qz * qz)
-        cx = ez[1] * bzd[2] - ez[2] * bzd[1]
-        cy = ez[2] * bzd[0] - ez[0] * bzd[2]
-        cz = ez[0] * bzd[1] - ez[1] * bzd[0]
-        w0 = ez[0] * bzd[0] + ez[1] * bzd[1] + ez[2] * bzd[2] + 1.0  # unit vectors: |a||b| = 1
-        nq = math.sqrt(w0 * w0 + cx * cx + cy * cy + cz * cz)
-        qred = (w0 / nq, cx / nq, cy / nq, cz / nq) if nq > 1e-12 else (0.0, 1.0, 0.0, 0.0)
-        if abs(qred[1]) > _ANTIPARALLEL or abs(qred[2]) > _ANTIPARALLEL:
-            qred = qd
-        else:
-            qred = quat_mul(qred, qv)
-        qmix = quat_mul((qred[0], -qred[1], -qred[2], -qred[3]), qd)
-        if qmix[0] < 0.0:
-            qmix = (-qmix[0], -qmix[1], -qmix[2], -qmix[3])
-        yw = g.att_yaw_weight
-        mw = min(max(qmix[0], -1.0), 1.0)
-        mz = min(max(qmix[3], -1.0), 1.0)
-        qdw = quat_mul(qred, (math.cos(yw * math.acos(mw)), 0.0, 0.0, math.sin(yw * math.asin(mz))))
-        qe = quat_mul((qw, -qx, -qy, -qz), qdw)
-        sgn = 2.0 if qe[0] >= 0.0 else -2.0  # canonical: the short way round
-        # Yaw-rate feed-forward about the world z axis, in body axes (last row of R_B->W).
-        yr = ref.yaw_rate_rad_s
-        rs_x = sgn * qe[1] * g.att_roll_p + 2.0 * (qx * qz - qw * qy) * yr
-        rs_y = sgn * qe[2] * g.att_pitch_p + 2.0 * (qy * qz + qw * qx) * yr
-        rs_z = sgn * qe[3] * g.att_yaw_p / yw + (qw * qw - qx * qx - qy * qy + qz * qz) * yr
-        rs_x = min(max(rs_x, -g.rate_roll_max_rad_s), g.rate_roll_max_rad_s)
-        rs_y = min(max(rs_y, -g.rate_pitch_max_rad_s), g.rate_pitch_max_rad_s)
-        rs_z = min(max(rs_z, -g.rate_yaw_max_rad_s), g.rate_yaw_max_rad_s)
-
-        # --- RateControl::update: PID on the body rates, D on the measured angular acceleration.
-        # The D term on the derivative of the raw gyro, low-passed (IMU_DGYRO_CUTOFF); P and I on the gyro
-        # low-passed (IMU_GYRO_CUTOFF), as VehicleAngularVelocity publishes them.
+    def _filter_rates(self, dt: float, first: bool, p: float, q: float, r: float) -> list[float]:
+        """The gyro low-passed (IMU_GYRO_CUTOFF) into ``_rate_filt``, as VehicleAngularVelocity publishes it
+        for P and I, and the D term's angular acceleration: the raw gyro's derivative, low-passed
+        (IMU_DGYRO_CUTOFF), returned."""
         wdot = self._rate_dot
         if dt > 0.0:
+            g = self.gains
             pp, pq, pr = self._rate_prev
             raw = ((p - pp) / dt, (q - pq) / dt, (r - pr) / dt)
             cg, cd = self._coefficients(g.gyro_cutoff_hz, dt), self._coefficients(g.rate_deriv_lp_hz, dt)
@@ -474,42 +356,34 @@ class PidController:
                     wdot[i] += a * (raw[i] - wdot[i])
             self._gyro_z, self._dgyro_z = tuple(gz), tuple(dz)
             self._rate_filt = (filt[0], filt[1], filt[2])
-        elif last is None:
+        elif first:
             self._rate_filt = (p, q, r)
-        if advance:
-            self._rate_prev = (p, q, r)
-        pf, qf, rf = self._rate_filt
-        ri = self._rate_int
-        er = (rs_x - pf, rs_y - qf, rs_z - rf)
-        al_x = g.rate_roll_p * er[0] + ri[0] - g.rate_roll_d * wdot[0]
-        al_y = g.rate_pitch_p * er[1] + ri[1] - g.rate_pitch_d * wdot[1]
-        al_z = g.rate_yaw_p * er[2] + ri[2] - g.rate_yaw_d * wdot[2]
-        if advance:
-            ki = (g.rate_roll_i, g.rate_pitch_i, g.rate_yaw_i)
-            lim = (g.rate_roll_int_lim_rad_s2, g.rate_pitch_int_lim_rad_s2, g.rate_yaw_int_lim_rad_s2)
-            nxt = [0.0, 0.0, 0.0]
-            for i in range(3):
-                err = er[i]
-                if self._sat_pos[i]:  # the allocation could not give more: do not wind further
-                    err = min(err, 0.0)
-                if self._sat_neg[i]:
-                    err = max(err, 0.0)
-                f = err / _I_FACTOR_RATE_RAD_S
-                f = max(0.0, 1.0 - f * f)
-                nxt[i] = min(max(ri[i] + f * ki[i] * err * dt, -lim[i]), lim[i])
-            self._rate_int_next = (nxt[0], nxt[1], nxt[2])
+        return wdot
 
-        # Torque = I alpha on the nominal model; eq. 2 takes [U2 l, U3 l, U4].
-        arm = m.arm_m
-        u2 = m.ixx_kg_m2 * al_x / arm
-        u3 = m.iyy_kg_m2 * al_y / arm
-        u4 = m.izz_kg_m2 * al_z
-        speeds, clipped = allocate(m, u1, u2, u3, u4)
-        if advance:  # the collective thrust this command gives: the estimator's next measurement model
-            self._thrust_applied_n = m.k_f_n_s2 * sum(w * w for w in speeds)
-        if not advance:
-            pass
-        elif clipped:  # per-axis saturation for the next integration, as the control allocator reports it
+    def _integrate_rates(self, er: tuple[float, float, float], ri: tuple[float, float, float], dt: float) -> None:
+        """RateControl::updateIntegral: the next rate integrators, fading with the error, not winding an
+        axis the allocation saturated, within the integrator limits."""
+        g = self.gains
+        ki = (g.rate_roll_i, g.rate_pitch_i, g.rate_yaw_i)
+        lim = (g.rate_roll_int_lim_rad_s2, g.rate_pitch_int_lim_rad_s2, g.rate_yaw_int_lim_rad_s2)
+        nxt = [0.0, 0.0, 0.0]
+        for i in range(3):
+            err = er[i]
+            if self._sat_pos[i]:  # the allocation could not give more: do not wind further
+                err = min(err, 0.0)
+            if self._sat_neg[i]:
+                err = max(err, 0.0)
+            f = err / _I_FACTOR_RATE_RAD_S
+            f = max(0.0, 1.0 - f * f)
+            nxt[i] = min(max(ri[i] + f * ki[i] * err * dt, -lim[i]), lim[i])
+        self._rate_int_next = (nxt[0], nxt[1], nxt[2])
+
+    def _after_allocation(self, speeds: tuple[float, ...], clipped: bool, u2: float, u3: float, u4: float) -> None:
+        """The collective thrust this command gives (the estimator's next measurement model) and the per-axis
+        saturation for the next integration, as the control allocator reports it."""
+        m = self.model
+        self._thrust_applied_n = m.k_f_n_s2 * sum(w * w for w in speeds)
+        if clipped:
             a2, a3, a4 = applied_u(m, speeds)
             un = (u2 - a2, u3 - a3, u4 - a4)
             eps = 1e-9
@@ -517,21 +391,6 @@ class PidController:
             self._sat_neg = (un[0] < -eps, un[1] < -eps, un[2] < -eps)
         else:
             self._sat_pos = self._sat_neg = (False, False, False)
-
-        return ControlOutput(
-            MotorCommand(state.time_us, *speeds),
-            u1,
-            u2,
-            u3,
-            u4,
-            theta_bar,
-            phi_bar,
-            theta_d,
-            phi_d,
-            clipped,
-            (vs_n, vs_e, vs_d, ac_n, ac_e, ac_d, rs_x, rs_y, rs_z, vi[0], vi[1], vi[2], ri[0], ri[1], ri[2])
-            + (pf, qf, rf, self._hte.hover_thrust),
-        )
 
     def _coefficients(self, cutoff_hz: float, dt: float) -> tuple[float, float, float, float, float] | None:
         key = (cutoff_hz, dt)
