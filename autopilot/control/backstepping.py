@@ -46,11 +46,11 @@ from typing import ClassVar
 from autopilot.control.base import ControlOutput, allocate, rotor_sum
 from autopilot.control.declaration import ControllerDeclaration, Role, builtin
 from autopilot.control.dsc import AxisGains, DscGains, smoothed_signum
+from dscquad.conventions import wrap_pi
 from dscquad.parameters import check, param
 from dscquad.quadrotor import QuadrotorParams
 from dscquad.types import MotorCommand, Reference, VehicleState
 
-_TWO_PI = 2.0 * math.pi
 #: Smallest vertical thrust the inversion divides by (as DscController's U1 floor).
 _TZ_FLOOR_N = 1e-3
 
@@ -142,7 +142,7 @@ def yaw_eq5(
     """Eq. 5's U4 with D2, as DscController evaluates it, and the yaw loop's designed psi'' (eq. 4)."""
     ix, iy, iz, cr = m.ixx_kg_m2, m.iyy_kg_m2, m.izz_kg_m2, m.c_r_nm_s2
     p, q, r = state.omega_x_rad_s, state.omega_y_rad_s, state.omega_z_rad_s
-    epsi = (state.yaw_rad - ref.yaw_rad + math.pi) % _TWO_PI - math.pi  # the short way round (C5)
+    epsi = wrap_pi(state.yaw_rad - ref.yaw_rad)  # the short way round (C5)
     epsi1 = psi_dot - ref.yaw_rate_rad_s
     s_psi = epsi1 + gy.lam * epsi  # eq. 3
     f_psi = smoothed_signum(s_psi, gy)

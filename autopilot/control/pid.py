@@ -266,9 +266,8 @@ class PidController:
 
         # --- PositionControl::_accelerationControl and the saturations: the thrust vector.
         u1_full = 4.0 * m.k_f_n_s2 * m.omega_max_rad_s**2
-        ev0 = (vs_n - vn, vs_e - ve, vs_d - vd)
-        thrust, raw, limited, (ev_n, ev_e, ev_d) = thrust_setpoint(
-            g, u1_full, self._t_hover_n, grav, (ac_n, ac_e, ac_d), ev0
+        tx, ty, tz, raw, limited, ev_n, ev_e, ev_d = thrust_setpoint(
+            g, u1_full, self._t_hover_n, grav, ac_n, ac_e, ac_d, vs_n - vn, vs_e - ve, vs_d - vd
         )
         if advance:
             self._acc_sp_down = ac_d
@@ -276,7 +275,7 @@ class PidController:
             self._vel_int_next = (vi[0] + ev_n * g.vel_xy_i * dt, vi[1] + ev_e * g.vel_xy_i * dt, vz)
 
         # --- ControlMath::thrustToAttitude, then AttitudeControl::update: the body-rate setpoint.
-        u1, bzd, qd, theta_d, phi_d, theta_bar, phi_bar = attitude_setpoint(thrust, raw, limited, ref.yaw_rad)
+        u1, bzd, qd, theta_d, phi_d, theta_bar, phi_bar = attitude_setpoint(tx, ty, tz, raw, limited, ref.yaw_rad)
         rs_x, rs_y, rs_z = rate_setpoint(g, phi, th, psi, bzd, qd, ref.yaw_rate_rad_s)
 
         # --- RateControl::update: PID on the body rates, D on the measured angular acceleration.
@@ -339,23 +338,28 @@ class PidController:
             pp, pq, pr = self._rate_prev
             raw = ((p - pp) / dt, (q - pq) / dt, (r - pr) / dt)
             cg, cd = self._coefficients(g.gyro_cutoff_hz, dt), self._coefficients(g.rate_deriv_lp_hz, dt)
-            gz, dz = list(self._gyro_z), list(self._dgyro_z)
+            z0, z1, z2, z3, z4, z5 = self._gyro_z
             if not self._filters_started:  # the gyro filter starts at rest at the first rates, the D term at 0
                 self._filters_started = True
-                for i, w in enumerate(self._rate_filt):
-                    gz[2 * i] = gz[2 * i + 1] = butterworth2_rest(cg, w)
-            filt = [0.0, 0.0, 0.0]
-            for i, w in enumerate((p, q, r)):
-                filt[i], gz[2 * i], gz[2 * i + 1] = butterworth2_step(cg, gz[2 * i], gz[2 * i + 1], w)
+                f0, f1, f2 = self._rate_filt
+                z0 = z1 = butterworth2_rest(cg, f0)
+                z2 = z3 = butterworth2_rest(cg, f1)
+                z4 = z5 = butterworth2_rest(cg, f2)
+            f0, z0, z1 = butterworth2_step(cg, z0, z1, p)
+            f1, z2, z3 = butterworth2_step(cg, z2, z3, q)
+            f2, z4, z5 = butterworth2_step(cg, z4, z5, r)
+            self._gyro_z = (z0, z1, z2, z3, z4, z5)
             if g.dgyro_butterworth:
-                for i in range(3):
-                    wdot[i], dz[2 * i], dz[2 * i + 1] = butterworth2_step(cd, dz[2 * i], dz[2 * i + 1], raw[i])
+                d0, d1, d2, d3, d4, d5 = self._dgyro_z
+                wdot[0], d0, d1 = butterworth2_step(cd, d0, d1, raw[0])
+                wdot[1], d2, d3 = butterworth2_step(cd, d2, d3, raw[1])
+                wdot[2], d4, d5 = butterworth2_step(cd, d4, d5, raw[2])
+                self._dgyro_z = (d0, d1, d2, d3, d4, d5)
             else:
                 a = _lowpass_alpha(g.rate_deriv_lp_hz, dt)
                 for i in range(3):
                     wdot[i] += a * (raw[i] - wdot[i])
-            self._gyro_z, self._dgyro_z = tuple(gz), tuple(dz)
-            self._rate_filt = (filt[0], filt[1], filt[2])
+            self._rate_filt = (f0, f1, f2)
         elif first:
             self._rate_filt = (p, q, r)
         return wdot
@@ -378,11 +382,14 @@ class PidController:
             nxt[i] = min(max(ri[i] + f * ki[i] * err * dt, -lim[i]), lim[i])
         self._rate_int_next = (nxt[0], nxt[1], nxt[2])
 
-    def _after_allocation(self, speeds: tuple[float, ...], clipped: bool, u2: float, u3: float, u4: float) -> None:
+    def _after_allocation(
+        self, speeds: tuple[float, float, float, float], clipped: bool, u2: float, u3: float, u4: float
+    ) -> None:
         """The collective thrust this command gives (the estimator's next measurement model) and the per-axis
         saturation for the next integration, as the control allocator reports it."""
         m = self.model
-        self._thrust_applied_n = m.k_f_n_s2 * sum(w * w for w in speeds)
+        w1, w2, w3, w4 = speeds
+        self._thrust_applied_n = m.k_f_n_s2 * (w1 * w1 + w2 * w2 + w3 * w3 + w4 * w4)  # = sum(), unrolled
         if clipped:
             a2, a3, a4 = applied_u(m, speeds)
             un = (u2 - a2, u3 - a3, u4 - a4)

@@ -23,17 +23,24 @@ Quat = tuple[float, float, float, float]
 
 
 def thrust_setpoint(
-    g: PidGains, u1_full: float, t_hover: float, grav: float, ac: Vec3, ev: Vec3
-) -> tuple[Vec3, Vec3, bool, Vec3]:
+    g: PidGains,
+    u1_full: float,
+    t_hover: float,
+    grav: float,
+    ac_n: float,
+    ac_e: float,
+    ac_d: float,
+    ev_n: float,
+    ev_e: float,
+    ev_d: float,
+) -> tuple[float, float, float, Vec3, bool, float, float, float]:
     """PositionControl::_accelerationControl and the saturations of _velocityControl.
 
-    From the acceleration setpoint ``ac`` (NED) and the velocity error ``ev``: the thrust vector
+    From the acceleration setpoint ``ac_*`` (NED) and the velocity error ``ev_*``: the thrust vector
     (N, NED), the body z axis the velocity loop asked for before the tilt limit, whether a limit
     acted, and the velocity error the integrators take (vertical anti-windup, horizontal tracking
-    anti-windup).
+    anti-windup).  Scalars in and out: the 500 Hz path packs no tuples it does not need.
     """
-    ac_n, ac_e, ac_d = ac
-    ev_n, ev_e, ev_d = ev
     t_min = max(g.thrust_min_frac, 1e-3) * u1_full  # PX4 keeps a tiny minimum to infer the direction
     t_max = g.thrust_max_frac * u1_full
     zsf = grav if g.acc_decouple else grav - ac_d  # -(z specific force)
@@ -63,15 +70,14 @@ def thrust_setpoint(
         arw = 2.0 / g.vel_xy_p
         ev_n -= arw * (ac_n - pa_n)
         ev_e -= arw * (ac_e - pa_e)
-    return (tx, ty, tz), raw, limited, (ev_n, ev_e, ev_d)
+    return tx, ty, tz, raw, limited, ev_n, ev_e, ev_d
 
 
 def attitude_setpoint(
-    thrust: Vec3, raw: Vec3, limited: bool, yaw_rad: float
+    tx: float, ty: float, tz: float, raw: Vec3, limited: bool, yaw_rad: float
 ) -> tuple[float, Vec3, Quat, float, float, float, float]:
     """ControlMath::thrustToAttitude: U1 (N), the desired body z axis, the attitude setpoint quaternion,
     its pitch and roll, and the pitch and roll the velocity loop asked for before the limits (for the log)."""
-    tx, ty, tz = thrust
     u1 = math.sqrt(tx * tx + ty * ty + tz * tz)
     bzd = (-tx / u1, -ty / u1, -tz / u1)
     (x0, x1, x2), (y0, y1, y2), (z0, z1, z2) = body_axes(bzd, yaw_rad)

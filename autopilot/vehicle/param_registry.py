@@ -319,7 +319,8 @@ class VehicleParams:
             raise UnknownParamError(name_or_index) from None
 
     def get(self, name: str) -> float:
-        return self._values[self.index(name)]
+        i: int = self.index(name)
+        return self._values[i]
 
     def __getitem__(self, name: str) -> float:
         return self.get(name)

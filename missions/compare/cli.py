@@ -20,6 +20,7 @@ import argparse
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -29,13 +30,14 @@ from missions.cli import add_sensors_option
 from missions.compare.disturbance_table import disturbance_blocks, disturbance_json, disturbance_paths
 from missions.compare.figures import draw
 from missions.compare.flights import fly_all, in_process_timed_transport, two_process_timed_transport
+from missions.compare.measures import Measures
 from missions.compare.realistic import DEFAULT_SEEDS, write_realistic
 from missions.compare.report import CompareSettings, holds_rows, seeds_rows, write_report
 from missions.compare.robustness import run_robustness
-from missions.compare.tuned import REPO_TUNED_DIR, tuned_blocks, tuned_json, write_tuned
-from missions.compare.verdicts import all_verdicts
+from missions.compare.tuned import REPO_TUNED_DIR, TunedCase, tuned_blocks, tuned_json, write_tuned
+from missions.compare.verdicts import Verdict, all_verdicts
 from missions.controller_choice import check_kind
-from missions.replay.flights import ReplayError, default_names
+from missions.replay.flights import ReplayError, Transport, default_names
 from missions.scenario import load_scenario, resolve
 
 #: The most seeds a comparison flies (each one is every scenario times every controller).
@@ -110,64 +112,90 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+@dataclass(frozen=True)
+class _Plan:
+    """What the command line asks for, checked: the controllers, scenarios, seeds, workers and transport."""
+
+    controllers: list[str]
+    names: list[str]
+    seeds: int
+    workers: int
+    out: Path
+    tuned_cases: list[TunedCase]
+    in_process: bool
+    transport: Transport
+    no_sweeps: bool
+
+
+def _check_options(args: argparse.Namespace, seeds: int, workers: int) -> None:
+    if not 1 <= seeds <= MAX_SEEDS:
+        raise ParamError(f"--seeds {seeds}: expected an integer in [1, {MAX_SEEDS}]")
+    if workers < 1:
+        raise ParamError(f"--workers {workers}: expected at least 1")
+    if args.realistic and (args.names or args.sensors is not None):
+        raise ParamError("--realistic flies its own scenarios at their own levels: give no NAMES nor --sensors")
+    if args.tuned is not None and not args.realistic:
+        raise ParamError("--tuned compares gains on the realistic rungs: give --realistic too")
+    if args.disturbances and args.realistic:
+        raise ParamError("--disturbances flies the ideal plant's disturbance scenarios: not with --realistic")
+    if args.simulator == "px4" and not args.connect:
+        raise ParamError("--simulator px4 needs --connect tcp:HOST:PORT")
+
+
+def _plan(args: argparse.Namespace) -> _Plan:
+    """The checked plan; ParamError / ReplayError naming the option or scenario that is wrong."""
+    controllers = [k for k in (check_kind(c) for c in (args.controller or list(KINDS))) if k is not None]
+    controllers = list(dict.fromkeys(controllers))
+    seeds = args.seeds if args.seeds is not None else (DEFAULT_SEEDS if args.realistic else 1)
+    workers = args.workers if args.workers is not None else (2 if args.realistic else 1)
+    _check_options(args, seeds, workers)
+    out = Path(args.out)
+    names = write_realistic(out) if args.realistic else (args.names or default_names())
+    if args.disturbances:
+        names = [*names, *disturbance_paths()]
+    tuned_cases = write_tuned(out, args.tuned, names, controllers) if args.tuned is not None else []
+    for n in names:
+        load_scenario(n)
+    in_process = args.in_process or args.realistic
+    transport = in_process_timed_transport() if in_process else two_process_timed_transport(args.instance, args.timeout)
+    no_sweeps = args.no_sweeps
+    if args.simulator == "px4":
+        from missions.foreign import px4_simulator_transport
+
+        transport, no_sweeps = px4_simulator_transport(args.connect, args.timeout), True
+    return _Plan(controllers, list(names), seeds, workers, out, tuned_cases, in_process, transport, no_sweeps)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     started = datetime.now(UTC)
     t0 = time.perf_counter()
     try:
-        controllers = [k for k in (check_kind(c) for c in (args.controller or list(KINDS))) if k is not None]
-        controllers = list(dict.fromkeys(controllers))
-        seeds = args.seeds if args.seeds is not None else (DEFAULT_SEEDS if args.realistic else 1)
-        workers = args.workers if args.workers is not None else (2 if args.realistic else 1)
-        if not 1 <= seeds <= MAX_SEEDS:
-            raise ParamError(f"--seeds {seeds}: expected an integer in [1, {MAX_SEEDS}]")
-        if workers < 1:
-            raise ParamError(f"--workers {workers}: expected at least 1")
-        if args.realistic and (args.names or args.sensors is not None):
-            raise ParamError("--realistic flies its own scenarios at their own levels: give no NAMES nor --sensors")
-        if args.tuned is not None and not args.realistic:
-            raise ParamError("--tuned compares gains on the realistic rungs: give --realistic too")
-        if args.disturbances and args.realistic:
-            raise ParamError("--disturbances flies the ideal plant's disturbance scenarios: not with --realistic")
-        out = Path(args.out)
-        names = write_realistic(out) if args.realistic else (args.names or default_names())
-        if args.disturbances:
-            names = [*names, *disturbance_paths()]
-        tuned_cases = write_tuned(out, args.tuned, names, controllers) if args.tuned is not None else []
-        for n in names:
-            load_scenario(n)
-        in_process = args.in_process or args.realistic
-        transport = (
-            in_process_timed_transport() if in_process else two_process_timed_transport(args.instance, args.timeout)
-        )
-        if args.simulator == "px4":
-            if not args.connect:
-                raise ParamError("--simulator px4 needs --connect tcp:HOST:PORT")
-            from missions.foreign import px4_simulator_transport
-
-            transport, args.no_sweeps = px4_simulator_transport(args.connect, args.timeout), True
+        plan = _plan(args)
     except (ParamError, ReplayError) as exc:
         print(f"dscquad compare: error: {exc}", file=sys.stderr)
         return 2
+    controllers, names, seeds, out, transport = plan.controllers, plan.names, plan.seeds, plan.out, plan.transport
     out.mkdir(parents=True, exist_ok=True)
     progress = not args.quiet
+    workers = plan.workers if plan.in_process else 1
     if progress:
         print(f"dscquad compare: {len(names)} scenarios x {len(controllers)} controllers x {seeds} seeds -> {out}",
               file=sys.stderr)  # fmt: skip
     flights = fly_all(
-        names, controllers, out, transport, progress=progress, seeds=seeds, level=args.sensors,
-        workers=workers if in_process else 1,
-    )  # fmt: skip
+        names, controllers, out, transport, progress=progress, seeds=seeds, level=args.sensors, workers=workers
+    )
     tuned_flights = []
     for kind in controllers:
-        files = [str(c.scenario) for c in tuned_cases if c.controller == kind and c.scenario is not None]
+        files = [str(c.scenario) for c in plan.tuned_cases if c.controller == kind and c.scenario is not None]
         if files:
             tuned_flights += fly_all(files, [kind], out, transport, progress=progress, seeds=seeds,
-                                     level=args.sensors, workers=workers if in_process else 1)  # fmt: skip
-    skip_sweeps = args.no_sweeps or args.realistic
-    sweeps = [] if skip_sweeps else run_robustness(controllers, out / "sweeps", workers=workers)
-    if progress and sweeps:
+                                     level=args.sensors, workers=workers)  # fmt: skip
+    sweeps = (
+        [] if plan.no_sweeps or args.realistic else run_robustness(controllers, out / "sweeps", workers=plan.workers)
+    )
+    if progress:
         for s in sweeps:
             print(f"  sweep {s.spec} {label(s.controller)}: {s.margin_text()}", file=sys.stderr)
     measures = [f.measures for f in flights]
@@ -184,9 +212,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         seeds=seeds,
         realistic=args.realistic,
         sweeps_skipped="--realistic (the sweeps are the ideal plant's)" if args.realistic else (
-            "--no-sweeps" if args.no_sweeps else ""),
+            "--no-sweeps" if plan.no_sweeps else ""),
     )  # fmt: skip
     all_measures = measures + [f.measures for f in tuned_flights]
+    tuned_cases = plan.tuned_cases
     extra = disturbance_blocks(flights) + tuned_blocks(tuned_cases, all_measures, args.tuned or REPO_TUNED_DIR)
     extra_json: dict[str, object] = {}
     if any(f.disturbance is not None for f in flights):
@@ -197,15 +226,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         flights, sweeps, verdicts, figures, settings, out, by_seed, extra, extra_json, tuned_flights
     )
     print(f"report: {md} and {html}")
-    headers, rows = holds_rows(measures, controllers, settings.scenarios)
-    print(" | ".join(headers))
-    for r in rows:
-        print(" | ".join(r))
-    headers, rows = seeds_rows(measures, controllers, settings.scenarios)
-    print(" | ".join(headers))
-    for r in rows:
-        print(" | ".join(r))
+    _print_summary(measures, controllers, settings.scenarios, verdicts, by_seed, seeds)
+    return 0 if complete else 1
+
+
+def _print_summary(
+    measures: list[Measures],
+    controllers: list[str],
+    scenarios: list[str],
+    verdicts: list[Verdict],
+    by_seed: list[list[Verdict]],
+    seeds: int,
+) -> None:
+    for headers, rows in (holds_rows(measures, controllers, scenarios), seeds_rows(measures, controllers, scenarios)):
+        print(" | ".join(headers))
+        for r in rows:
+            print(" | ".join(r))
     for v in verdicts:
         held = sum(any(w.claim == v.claim and w.baseline == v.baseline and w.holds is True for w in s) for s in by_seed)
         print(f"claim {v.claim} against {label(v.baseline)}: {v.word} (held on {held} of {seeds} seeds)")
-    return 0 if complete else 1
