@@ -322,8 +322,10 @@ def _apply_controller_gains(base: Scenario, sections: Mapping[str, dict[str, Any
             for head in heads:
                 node = node.setdefault(head, {})
             node[leaf] = value
-        new = merged(dict(sc.controller.gains_table or {}), table)
-        load_gains(resolve_controller(kind), new, f"[controller.gains] ({section}.*)")  # the ranges, checked now
+        cls = resolve_controller(kind)
+        current = dataclasses.asdict(load_gains(cls, sc.controller.gains_table))  # nested tables are whole
+        new = merged(current, table)
+        load_gains(cls, new, f"[controller.gains] ({section}.*)")  # the ranges, checked now
         sc = dataclasses.replace(sc, controller=ControllerChoice(kind, new))
     return sc
 
