@@ -8,9 +8,9 @@ field becomes one parameter, in field order:
   upper-case parameter name in parentheses, ``"roll-rate P (MC_ROLLRATE_P)"``,
   is served under that name (:class:`autopilot.control.pid.PidGains` does this
   for every gain), unless a flight or model parameter already has it;
-* **otherwise** ``PREFIX_PATH``: the controller's prefix (``DSC``, ``BS`` for
-  backstepping, ``PID``; a user's class may set ``param_prefix``, else it is
-  made from its ``kind``), then the field names upper-cased without their unit
+* **otherwise** ``PREFIX_PATH``: the controller's prefix (a built-in's
+  declared ``param_prefix``: ``DSC``, ``BS`` for backstepping, ``CFB``, ``PID``;
+  a user's class may set ``param_prefix``, else it is made from its ``kind``), then the field names upper-cased without their unit
   suffix: ``DscGains.x.lam`` is ``DSC_X_LAM``, ``tau_theta_s`` is
   ``DSC_TAU_THETA``, ``max_tilt_rad`` is ``DSC_MAX_TILT``.
 

@@ -16,6 +16,11 @@ campaigns one axis instead of two:
 * ``actuators.motor_time_constant_s``: the motor lag's rising and falling time
   constants together (``[actuators]``, docs/sensor_level.md).
 
+Every built-in controller's gains are paths: DSC's are ``gains.*`` (the
+scenario's ``[gains]``), every other one's ``<kind>.<field>`` (``pid.pos_xy_p``,
+``backstepping.x.lam``), in the words of its ``[controller.gains]`` table, from
+its Gains dataclass and its declaration (``autopilot.control.declaration``).
+
 At sensor level (a base scenario with ``[sensors] level = "hil"``) the sensors
 and the estimator are paths too: ``sensors.position_source``,
 ``sensors.<imu|gps|rtk|mocap|baro|mag>.<key>`` and ``estimator.<key>``, in the
