@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -34,7 +35,7 @@ from missions.sweep.batch import batch_key
 from missions.sweep.cli import main as sweep_main
 from missions.sweep.paths import PARAMS, base_value, lookup
 
-BUILTINS = {
+BUILTINS: dict[str, Any] = {
     "dsc": DscController,
     "backstepping": BacksteppingController,
     "cf-backstepping": CfBacksteppingController,
@@ -51,7 +52,8 @@ def test_every_builtin_controller_registers_itself_with_its_declaration_in_its_o
     for kind, cls in BUILTINS.items():
         decl = declaration_of(kind)
         assert decl is not None and decl.kind == cls.kind == kind
-        assert resolve(kind) is cls and cls.declaration is decl  # type: ignore[attr-defined]
+        assert cls.declaration is decl
+        assert resolve(kind) is cls
     assert declaration_of("python:mine.py:Mine") is None
 
 

@@ -10,9 +10,10 @@ field becomes one parameter, in field order:
   for every gain), unless a flight or model parameter already has it;
 * **otherwise** ``PREFIX_PATH``: the controller's prefix (a built-in's
   declared ``param_prefix``: ``DSC``, ``BS`` for backstepping, ``CFB``, ``PID``;
-  a user's class may set ``param_prefix``, else it is made from its ``kind``), then the field names upper-cased without their unit
-  suffix: ``DscGains.x.lam`` is ``DSC_X_LAM``, ``tau_theta_s`` is
-  ``DSC_TAU_THETA``, ``max_tilt_rad`` is ``DSC_MAX_TILT``.
+  a user's class may set ``param_prefix``, else it is made from its ``kind``),
+  then the field names upper-cased without their unit suffix: ``DscGains.x.lam``
+  is ``DSC_X_LAM``, ``tau_theta_s`` is ``DSC_TAU_THETA``, ``max_tilt_rad`` is
+  ``DSC_MAX_TILT``.
 
 Names are at most 16 characters (MAVLink's ``param_id``): a longer one is cut
 to 16 and, if that collides, its end is replaced by a number.  A bool is an

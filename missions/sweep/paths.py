@@ -37,7 +37,7 @@ import enum
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, get_type_hints
+from typing import Any, cast, get_type_hints
 
 from autopilot.control.dsc import AxisGains, DscGains
 from autopilot.control.registry import DECLARATIONS, declaration_of, label, load_gains
@@ -192,7 +192,8 @@ def _controller_gain_paths() -> list[ParamInfo]:
         if decl.section == DSC_SECTION:
             continue
         wanted = decl.sweepable
-        for path, p in leaves(resolve_controller(decl.kind).Gains):
+        gains_type: type = cast(Any, resolve_controller(decl.kind)).Gains
+        for path, p in leaves(gains_type):
             name = ".".join(path)
             if wanted is None or name in wanted:
                 out.append(ParamInfo(f"{decl.section}.{name}", p))
