@@ -67,6 +67,11 @@ def test_the_parameter_prefixes_are_the_declared_ones_and_the_names_on_the_wire_
     names = [p.name for p in gain_params(CfBacksteppingController.Gains, "CFB", RESERVED_NAMES)]
     assert names[:2] == ["CFB_X_LAM", "CFB_X_ETA1"]
 
+    class MyDsc(DscController):  # a user's subclass of a built-in, under its own kind
+        kind = "my-dsc"
+
+    assert prefix_for(MyDsc) == "MY_DSC" and declaration_of("my-dsc") is None
+
 
 def test_the_declared_term_counts_are_the_derived_ones() -> None:
     dsc, bs = declaration_of("dsc"), declaration_of("backstepping")

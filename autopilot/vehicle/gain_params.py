@@ -95,8 +95,8 @@ def prefix_for(cls: Any) -> str:
     'MY_PD'
     """
     declared = getattr(cls, "declaration", None)
-    if isinstance(declared, ControllerDeclaration):
-        return declared.param_prefix
+    if isinstance(declared, ControllerDeclaration) and declared.kind == getattr(cls, "kind", None):
+        return declared.param_prefix  # a built-in's (not inherited by a user's subclass of another kind)
     explicit = getattr(cls, "param_prefix", None)
     if isinstance(explicit, str) and explicit:
         return explicit.upper()
