@@ -5,6 +5,7 @@ sweep's parameters."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import Any
@@ -240,3 +241,15 @@ def test_the_descriptor_converts_a_good_value_to_its_kind(param: Param, value: o
 def test_the_descriptor_refuses_a_bad_value_naming_where(param: Param, value: object, message: str) -> None:
     with pytest.raises(ParamError, match=message):
         param.convert(value, "x")
+
+
+def test_a_declaration_may_limit_the_gains_a_sweep_varies(monkeypatch: pytest.MonkeyPatch) -> None:
+    import missions.sweep.paths as paths
+
+    narrowed = [
+        d if d.kind != "pid" else dataclasses.replace(d, sweepable=("pos_xy_p", "vel_xy_i")) for d in DECLARATIONS
+    ]
+    monkeypatch.setattr(paths, "DECLARATIONS", tuple(narrowed))
+    pid_paths = [i.path for i in paths._controller_gain_paths() if i.path.startswith("pid.")]
+    assert pid_paths == ["pid.pos_xy_p", "pid.vel_xy_i"]
+    assert len([p for p in PARAMS if p.startswith("pid.")]) == len(gain_params(PidGains, "PID"))  # None: every gain
