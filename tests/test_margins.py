@@ -24,7 +24,7 @@ from missions.margins.analysis import linearized_time_constant
 from missions.margins.crosscheck import CASES, crosscheck, dominant_cycle, simulate_cycle
 from missions.margins.loops import ATTITUDE_AND_ALTITUDE, Actuation, linearize
 from missions.margins.operating_point import hover
-from missions.replay.document import render_markdown
+from missions.report import render_markdown
 from missions.scenario import load_scenario, with_controller
 from sitl.actuators import MotorLag, MotorLagParams
 from sitl.esc import ActuatorParams

@@ -18,7 +18,7 @@ from autopilot.control.registry import label
 from missions.compare.flights import Flight
 from missions.compare.seeds import summarize
 from missions.disturbance_response import PAPER_BOUND_M, RECOVERY_FLOOR_M, RECOVERY_FRACTION, has_disturbance
-from missions.replay.document import Block, Heading, Paragraph, Table
+from missions.report import Block, Heading, Paragraph, Table
 from missions.scenario import SCENARIO_DIR
 
 #: The disturbance scenarios' folder and files, in the order the table lists them.

@@ -1,4 +1,4 @@
-"""Side-by-side figures of a comparison, in the replay's style (missions/replay/figures.py).
+"""Side-by-side figures of a comparison, in the reports' figure style (missions/report/figures.py).
 
 * ``tracking-<scenario>.png``: |e_X|, |e_Y|, |e_Z| of every controller on one scenario (log scale);
 * ``fig5-controllers.png``: the paper's Fig. 5 for every controller: what its horizontal loop asked
@@ -23,8 +23,8 @@ from autopilot.control.registry import declaration_of, label
 from missions.compare.flights import Flight
 from missions.compare.robustness import SweepOutcome
 from missions.metrics import WINDOW_START_S
-from missions.replay.figures import FIG_DPI, FigureResult, _inset, _legend_above, _new_figure, _save
 from missions.replay.runs import NOISE, NOMINAL, MissingRun
+from missions.report import FigureResult, blank_figure, draw_figure, inset, legend_above, new_figure, save_figure
 
 _OTHERS = ("tab:green", "tab:purple", "tab:brown", "tab:pink")
 _FLOOR_M = 1e-7  # errors below this are drawn at this value on log axes
@@ -52,7 +52,7 @@ def _flights(flights: Sequence[Flight], scenario: str) -> list[Flight]:
 def tracking(flights: Sequence[Flight], scenario: str, out_dir: Path) -> str:
     chosen = _flights(flights, scenario)
     kinds = [f.controller for f in chosen]
-    fig, axes = _new_figure(3, height=2.4)
+    fig, axes = new_figure(3, height=2.4)
     for ax, a, name in zip(axes, ("x", "y", "z"), ("X", "Y", "Z")):
         for f in chosen:
             r = f.run
@@ -61,15 +61,15 @@ def tracking(flights: Sequence[Flight], scenario: str, out_dir: Path) -> str:
         ax.axvline(WINDOW_START_S, color="0.6", linewidth=0.8, linestyle=":")
         ax.set_ylabel(f"|e_{name}| (m)")
         ax.grid(True, which="both", alpha=0.3)
-    _legend_above(fig, axes[0], len(chosen))
+    legend_above(fig, axes[0], len(chosen))
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(f"Tracking error on {scenario}, every controller (log scale; metrics from t = {WINDOW_START_S:g} s)")
-    return _save(fig, out_dir, f"tracking-{scenario}")
+    return save_figure(fig, out_dir, f"tracking-{scenario}")
 
 
 def fig5_controllers(flights: Sequence[Flight], out_dir: Path) -> str:
     chosen = _flights(flights, NOISE)
-    fig, axes = _new_figure(len(chosen), height=2.3)
+    fig, axes = new_figure(len(chosen), height=2.3)
     deg = 180.0 / math.pi
     lo = min(float(np.min(f.run.col(c))) for f in chosen for c in ("theta_bar", "theta_d")) * deg
     hi = max(float(np.max(f.run.col(c))) for f in chosen for c in ("theta_bar", "theta_d")) * deg
@@ -87,19 +87,19 @@ def fig5_controllers(flights: Sequence[Flight], out_dir: Path) -> str:
             ax.plot(t, y, **kw)
         ax.set_ylim(lo, hi)
         mid = 0.5 * (WINDOW_START_S + float(t[-1]))
-        _inset(ax, t, [(y, {k: v for k, v in kw.items() if k != "label"}) for y, kw in curves], (mid - 0.5, mid + 0.5))
+        inset(ax, t, [(y, {k: v for k, v in kw.items() if k != "label"}) for y, kw in curves], (mid - 0.5, mid + 0.5))
         ax.set_ylabel(f"{label(f.controller)}\n" + r"$\theta$ (deg)")
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper left", fontsize=8)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(f"Fig. 5 for every controller: pitch asked for and pitch setpoint under noise ({NOISE})")
-    return _save(fig, out_dir, "fig5-controllers")
+    return save_figure(fig, out_dir, "fig5-controllers")
 
 
 def motors_noise(flights: Sequence[Flight], out_dir: Path) -> str:
     noisy = _flights(flights, NOISE)
     quiet = {f.controller: f for f in flights if f.run.key == NOMINAL and f.run.ok}
-    fig, axes = _new_figure(len(noisy), height=1.9)
+    fig, axes = new_figure(len(noisy), height=1.9)
     for ax, f in zip(axes, noisy):
         t = f.run.col("t")
         mid = 0.5 * (WINDOW_START_S + float(t[-1]))
@@ -116,17 +116,15 @@ def motors_noise(flights: Sequence[Flight], out_dir: Path) -> str:
         ax.legend(loc="upper left", fontsize=8)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle("Motor 1's commanded speed over one second, with and without measurement noise")
-    return _save(fig, out_dir, "motors-noise")
+    return save_figure(fig, out_dir, "motors-noise")
 
 
 def robustness(sweeps: Sequence[SweepOutcome], out_dir: Path) -> str:
-    from matplotlib.figure import Figure
-
     done = [s for s in sweeps if not s.error and s.values]
     if not done:
         raise MissingRun("no robustness sweep completed")
     specs = list(dict.fromkeys(s.spec for s in done))
-    fig = Figure(figsize=(10.0, 3.6), dpi=FIG_DPI, layout="constrained")
+    fig = blank_figure(10.0, 3.6)
     axes = fig.subplots(1, len(specs), squeeze=False)[0]
     kinds = list(dict.fromkeys(s.controller for s in done))
     for ax, name in zip(axes, specs):
@@ -149,15 +147,13 @@ def robustness(sweeps: Sequence[SweepOutcome], out_dir: Path) -> str:
             ax.set_xscale("log", base=2)
     axes[0].legend(fontsize=8, loc="upper left")
     fig.suptitle("Robustness: the largest horizontal error over the mass and noise sweeps (x: did not complete)")
-    return _save(fig, out_dir, "robustness")
+    return save_figure(fig, out_dir, "robustness")
 
 
 def summary(flights: Sequence[Flight], out_dir: Path) -> str:
-    from matplotlib.figure import Figure
-
     kinds = list(dict.fromkeys(f.controller for f in flights))
     scenarios = list(dict.fromkeys(f.run.key for f in flights))
-    fig = Figure(figsize=(10.0, 3.8), dpi=FIG_DPI, layout="constrained")
+    fig = blank_figure(10.0, 3.8)
     ax_e, ax_t = fig.subplots(1, 2, width_ratios=(3, 1))
     width = 0.8 / max(len(kinds), 1)
     for i, kind in enumerate(kinds):
@@ -169,7 +165,7 @@ def summary(flights: Sequence[Flight], out_dir: Path) -> str:
     ax_e.set_xticks(np.arange(len(scenarios)), scenarios, rotation=20, fontsize=8)
     ax_e.set_ylabel(r"max $|e_X|, |e_Y|$ over t $\geq$ 3 s (m)")
     ax_e.grid(True, axis="y", which="both", alpha=0.3)
-    _legend_above(fig, ax_e, len(kinds))
+    legend_above(fig, ax_e, len(kinds))
     med = [_median_cost(flights, k) for k in kinds]
     p99 = [_median_cost(flights, k, "step_p99_us") for k in kinds]
     xs = np.arange(len(kinds))
@@ -180,7 +176,7 @@ def summary(flights: Sequence[Flight], out_dir: Path) -> str:
     ax_t.set_ylabel("control call (us): median, bar to p99")
     ax_t.grid(True, axis="y", alpha=0.3)
     fig.suptitle("Largest horizontal error per scenario, and the cost of one control step")
-    return _save(fig, out_dir, "summary")
+    return save_figure(fig, out_dir, "summary")
 
 
 def _median_cost(flights: Sequence[Flight], kind: str, attr: str = "step_median_us") -> float:
@@ -215,14 +211,4 @@ def draw(flights: Sequence[Flight], sweeps: Sequence[SweepOutcome], out_dir: Pat
         ("summary", "Summary", "The largest horizontal error per scenario and the cost of one control call.",
          lambda: summary(flights, out_dir)),
     ]  # fmt: skip
-    out: list[FigureResult] = []
-    for key, title, caption, fn in jobs:
-        res = FigureResult(key, title, caption)
-        try:
-            res.path = fn()
-        except MissingRun as exc:
-            res.error = f"not drawn: {exc}"
-        except Exception as exc:  # noqa: BLE001 - a plotting bug must not lose the flights or the other figures
-            res.error, res.failed = f"not drawn: {type(exc).__name__}: {exc}", True
-        out.append(res)
-    return out
+    return [draw_figure(key, title, caption, fn, MissingRun) for key, title, caption, fn in jobs]

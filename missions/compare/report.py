@@ -1,7 +1,7 @@
 """The comparison report: controllers, the paper's claims against the baselines, tables, margins, figures.
 
 Written into the output folder as ``report.md`` (figures linked), ``report.html``
-(self-contained) with :mod:`missions.replay.document`, and ``comparison.json``
+(self-contained) with :mod:`missions.report`, and ``comparison.json``
 (every measure, margin and verdict, for scripts).
 """
 
@@ -23,10 +23,18 @@ from missions.compare.robustness import SweepOutcome
 from missions.compare.seeds import stat, summarize
 from missions.compare.verdicts import DSC, Verdict
 from missions.metrics import SETTLE_BAND_M, WINDOW_START_S
-from missions.replay.document import Block, BulletList, Heading, Image, Paragraph, Table, render_html, render_markdown
-from missions.replay.figures import FigureResult
-from missions.replay.report import _versions
 from missions.replay.runs import NOISE, NOMINAL, UNCERTAIN
+from missions.report import (
+    Block,
+    BulletList,
+    FigureResult,
+    Heading,
+    Paragraph,
+    Table,
+    figure_blocks,
+    software_blocks,
+    write_document,
+)
 
 
 @dataclass
@@ -349,13 +357,7 @@ def _blocks(
     )
 
     b.append(Heading(2, "Figures"))
-    for f in figures:
-        b.append(Heading(3, f.title))
-        if f.path:
-            b.append(Image(f.path, f.title))
-            b.append(Paragraph(f.caption))
-        else:
-            b.append(Paragraph(f"{f.title}: {f.error}"))
+    b.extend(figure_blocks(figures))
 
     b.append(Heading(2, "Settings"))
     b.append(
@@ -370,8 +372,7 @@ def _blocks(
             ]
         )
     )
-    b.append(Heading(3, "Software"))
-    b.append(Table(["component", "version"], [list(r) for r in _versions()]))
+    b.extend(software_blocks())
     return b
 
 
@@ -433,9 +434,7 @@ def write_report(
         and not any(x.failed for x in figures)
     )
     blocks = _blocks(flights, sweeps, verdicts, figures, settings, complete, by_seed, extra, extra_flights)
-    md, html = out_dir / "report.md", out_dir / "report.html"
-    md.write_text(render_markdown(blocks), encoding="utf-8")
-    html.write_text(render_html(blocks, out_dir, "dscquad compare report"), encoding="utf-8")
+    md, html = write_document(blocks, out_dir, "dscquad compare report")
     ms = [f.measures for f in flights]
     doc: dict[str, Any] = {
         "settings": settings.__dict__,

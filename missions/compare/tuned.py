@@ -27,7 +27,7 @@ from missions.compare.realistic import BASE
 from missions.compare.robustness import folder_name
 from missions.compare.seeds import stat, summarize
 from missions.controller_choice import DEFAULT_KIND
-from missions.replay.document import Block, Heading, Paragraph, Table
+from missions.report import Block, Heading, Paragraph, Table
 
 #: The tuner's rung (a folder prefix under the tuned DIR) whose gains each realistic rung flies.
 TUNED_ON = {

@@ -2,7 +2,7 @@
 
 The public entry points: :func:`compute_margins` (a scenario and a controller
 kind to a :class:`MarginsReport`) and :func:`margins_blocks` (a report as
-blocks of missions/replay/document.py, for any report's margins section), and
+blocks of missions/report/document.py, for any report's margins section), and
 :func:`summary_blocks` (several labelled reports as one compact table: a
 ladder's rungs, a comparison's controllers).
 """

@@ -72,7 +72,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from missions.margins.figures import draw_bode, draw_crosscheck, draw_nyquist
     from missions.margins.linearize import LinearizationError
     from missions.margins.report import crosscheck_blocks, margins_blocks
-    from missions.replay.document import Block, Heading, render_markdown
+    from missions.report import Block, Heading, render_markdown
     from missions.scenario import load_scenario, with_controller
 
     args = build_parser().parse_args(argv)

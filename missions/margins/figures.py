@@ -1,4 +1,4 @@
-"""Bode and Nyquist figures of the loops, in the replay's figure style (matplotlib Figure, 100 dpi, PNG)."""
+"""Bode and Nyquist figures of the loops, in the reports' figure style (missions/report/figures.py)."""
 
 from __future__ import annotations
 
@@ -12,23 +12,14 @@ import numpy as np
 
 from missions.margins.analysis import LoopMargins, MarginsReport
 from missions.margins.crosscheck import CrossCheck
+from missions.report import FIG_WIDTH_IN, blank_figure, save_figure
 
-FIG_DPI = 100
 _COLORS = ("black", "tab:blue", "tab:red", "tab:green", "tab:orange", "tab:purple", "tab:brown", "0.55")
 
 
 def _figure(rows: int, cols: int, height: float, sharex: bool = True) -> tuple[Any, Any]:
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(10.0, 0.6 + height * rows), dpi=FIG_DPI, layout="constrained")
+    fig = blank_figure(FIG_WIDTH_IN, 0.6 + height * rows)
     return fig, fig.subplots(rows, cols, sharex=sharex, squeeze=False)
-
-
-def _save(fig: Any, out_dir: Path, key: str) -> str:
-    rel = f"figures/{key}.png"
-    (out_dir / "figures").mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_dir / rel, dpi=FIG_DPI)
-    return rel
 
 
 def _response(frd: control.FrequencyResponseData) -> tuple[np.ndarray, np.ndarray]:
@@ -40,7 +31,8 @@ def _response(frd: control.FrequencyResponseData) -> tuple[np.ndarray, np.ndarra
 def _phase_deg(resp: np.ndarray, at: int) -> np.ndarray:
     """Unwrapped phase, shifted by whole turns so that it lies in (-360, 0] at index ``at``."""
     ph = np.degrees(np.unwrap(np.angle(resp)))
-    return ph - 360.0 * math.ceil(ph[at] / 360.0)
+    shifted: np.ndarray = ph - 360.0 * math.ceil(ph[at] / 360.0)
+    return shifted
 
 
 def _bode(ax_mag: Any, ax_ph: Any, hz: np.ndarray, resp: np.ndarray, label: str, color: str) -> None:
@@ -81,7 +73,7 @@ def draw_bode(report: MarginsReport, out_dir: Path) -> str:
         _bode(axes[0, 0], axes[1, 0], hz, resp, _label(m), color)
     axes[0, 0].set_title(f"{report.scenario}, {report.controller}: loop transfers L(z) at hover", fontsize=10)
     _finish_bode(fig, axes[0, 0], axes[1, 0], 0.5 / report.dt_s)
-    return _save(fig, out_dir, "bode")
+    return save_figure(fig, out_dir, "bode")
 
 
 def draw_nyquist(report: MarginsReport, out_dir: Path) -> str:
@@ -106,7 +98,7 @@ def draw_nyquist(report: MarginsReport, out_dir: Path) -> str:
     for j in range(len(hover_rows), rows * cols):
         axes[j // cols, j % cols].set_visible(False)
     fig.suptitle(f"{report.scenario}, {report.controller}: Nyquist of L(z) at hover, near -1", fontsize=10)
-    return _save(fig, out_dir, "nyquist")
+    return save_figure(fig, out_dir, "nyquist")
 
 
 def draw_crosscheck(checks: Sequence[CrossCheck], dt_s: float, out_dir: Path) -> str:
@@ -128,4 +120,4 @@ def draw_crosscheck(checks: Sequence[CrossCheck], dt_s: float, out_dir: Path) ->
     )
     axes[0, 0].set_xlim(1.0, 0.5 / dt_s)
     _finish_bode(fig, axes[0, 0], axes[1, 0], 0.5 / dt_s)
-    return _save(fig, out_dir, "crosscheck")
+    return save_figure(fig, out_dir, "crosscheck")

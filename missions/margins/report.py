@@ -1,4 +1,4 @@
-"""The margins as document blocks (missions/replay/document.py) for margins.md and for other reports.
+"""The margins as document blocks (missions/report/document.py) for margins.md and for other reports.
 
 :func:`margins_blocks` is what the realism ladder and the comparison call to
 add a margins section: a heading, a sentence on what was linearized, the
@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 from missions.margins.analysis import LoopMargins, MarginsReport
 from missions.margins.crosscheck import CrossCheck
-from missions.replay.document import Block, Heading, Image, Paragraph, Table
+from missions.report import Block, Heading, Image, Paragraph, Table
 
 HEADERS = (
     "loop",

@@ -2,8 +2,8 @@
 
 Rooms: :mod:`.runs` (what became of each scenario), :mod:`.flights` (flying
 them through a transport into an output folder), :mod:`.claims`,
-:mod:`.figures`, :mod:`.document` (the document model and its renderings),
-:mod:`.report` (the report assembled), :mod:`.cli` (``dscquad replay``).
+:mod:`.figures`, :mod:`.report` (the report assembled on :mod:`missions.report`),
+:mod:`.cli` (``dscquad replay``).
 """
 
 from missions.replay.cli import main

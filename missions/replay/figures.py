@@ -6,11 +6,10 @@ drawn from partial data: its :class:`FigureResult` says why.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -26,34 +25,12 @@ from missions.replay.runs import (
     need,
     uncertainty_label,
 )
-
-FIG_DPI = 100
-
-
-@dataclass
-class FigureResult:
-    key: str
-    title: str
-    caption: str
-    path: str | None = None
-    """Relative to the output folder; None if not drawn."""
-    error: str = ""
-    failed: bool = False
-    """True if drawing raised (a bug); False if only an input run was missing."""
-
+from missions.report import FigureResult, draw_figure, inset, legend_above, new_figure, save_figure
 
 _REF = {"color": "tab:red", "linestyle": "--", "linewidth": 1.2}
 _BLACK = {"color": "black", "linewidth": 1.1}
 _BLUE = {"color": "tab:blue", "linewidth": 1.1}
 _GRAY = {"color": "0.55", "linestyle": "--", "linewidth": 1.1}
-
-
-def _new_figure(rows: int, cols: int = 1, height: float = 2.2) -> tuple[Any, Any]:
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(10.0, 0.6 + height * rows), dpi=FIG_DPI, layout="constrained")
-    axes = fig.subplots(rows, cols, sharex=True, squeeze=False)
-    return fig, axes[:, 0] if cols == 1 else axes
 
 
 _AXES = (
@@ -87,44 +64,9 @@ def _peak_window(t: np.ndarray, ref: np.ndarray, width: float) -> tuple[float, f
     return centre - width / 2, centre + width / 2
 
 
-def _legend_above(fig: Any, ax: Any, ncols: int) -> None:
-    handles, labels = ax.get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncols=ncols, fontsize=8, frameon=False)
-
-
-def _inset(
-    ax: Any, t: np.ndarray, curves: Sequence[tuple[np.ndarray, dict[str, Any]]], window: tuple[float, float]
-) -> Any:
-    """A zoomed inset in the upper part of ``ax`` (whose y range gets headroom for it), with its gray box."""
-    lo_all = min(float(np.min(y)) for y, _ in curves)
-    hi_all = max(float(np.max(y)) for y, _ in curves)
-    r = (hi_all - lo_all) or 1.0
-    ax.set_ylim(lo_all - 0.05 * r, hi_all + 0.85 * r)
-    ins = ax.inset_axes((0.52, 0.56, 0.46, 0.40))
-    m = (t >= window[0]) & (t <= window[1])
-    for y, kw in curves:
-        ins.plot(t[m], y[m], **kw)
-    lo = min(float(np.min(y[m])) for y, _ in curves)
-    hi = max(float(np.max(y[m])) for y, _ in curves)
-    pad = 0.1 * (hi - lo) or 1e-6
-    ins.set_xlim(*window)
-    ins.set_ylim(lo - pad, hi + pad)
-    ins.tick_params(labelsize=7)
-    ins.grid(True, alpha=0.3)
-    ax.indicate_inset_zoom(ins, edgecolor="0.4")
-    return ins
-
-
-def _save(fig: Any, out_dir: Path, key: str) -> str:
-    rel = f"figures/{key}.png"
-    (out_dir / "figures").mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_dir / rel, dpi=FIG_DPI)
-    return rel
-
-
 def _fig3a(runs: dict[str, ScenarioRun], out_dir: Path) -> str:
     (r,) = need(runs, NOMINAL)
-    fig, axes = _new_figure(2, height=2.8)
+    fig, axes = new_figure(2, height=2.8)
     t = r.col("t")
     deg = 180.0 / math.pi
     for ax, (bar, d, act, sym) in zip(
@@ -138,7 +80,7 @@ def _fig3a(runs: dict[str, ScenarioRun], out_dir: Path) -> str:
         for y, kw in curves:
             ax.plot(t, y, **kw)
         spread = np.abs(r.col(d) - r.col(bar))
-        _inset(
+        inset(
             ax,
             t,
             [(y, {k: v for k, v in kw.items() if k != "label"}) for y, kw in curves],
@@ -149,13 +91,13 @@ def _fig3a(runs: dict[str, ScenarioRun], out_dir: Path) -> str:
         ax.legend(loc="upper left", fontsize=8)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(f"Fig. 3a: DSC filters and attitude tracking ({NOMINAL})")
-    return _save(fig, out_dir, "fig3a")
+    return save_figure(fig, out_dir, "fig3a")
 
 
 def _fig3b(runs: dict[str, ScenarioRun], out_dir: Path) -> str:
     nom, off = need(runs, NOMINAL, OFFSET)
     assert off.scenario is not None
-    fig, axes = _new_figure(4)
+    fig, axes = new_figure(4)
     ic = off.scenario.initial
     for ax, (a, ref, label, scale) in zip(axes, _AXES):
         ax.plot(nom.col("t"), nom.col(ref) * scale, **_REF, label="reference (eq. 15)")
@@ -168,17 +110,17 @@ def _fig3b(runs: dict[str, ScenarioRun], out_dir: Path) -> str:
         )
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
-    _legend_above(fig, axes[0], 3)
+    legend_above(fig, axes[0], 3)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle("Fig. 3b: tracking with zero and nonzero initial conditions")
-    return _save(fig, out_dir, "fig3b")
+    return save_figure(fig, out_dir, "fig3b")
 
 
 def _fig4a(runs: dict[str, ScenarioRun], out_dir: Path) -> str:
     (r,) = need(runs, WIND)
     assert r.scenario is not None
     wp = r.scenario.wind
-    fig, axes = _new_figure(3)
+    fig, axes = new_figure(3)
     t = r.col("t")
     for ax, (a, ref, label, _) in zip(axes, _AXES[:3]):
         e = r.col(a) - r.col(ref)
@@ -192,10 +134,10 @@ def _fig4a(runs: dict[str, ScenarioRun], out_dir: Path) -> str:
         ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 2))
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
-    _legend_above(fig, axes[0], 3)
+    legend_above(fig, axes[0], 3)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(f"Fig. 4a: wind [{wp.north_m_s:g} {wp.east_m_s:g} {wp.down_m_s:g}] m/s, zero references (zoomed)")
-    return _save(fig, out_dir, "fig4a")
+    return save_figure(fig, out_dir, "fig4a")
 
 
 def _fig4b(runs: dict[str, ScenarioRun], out_dir: Path) -> str:
@@ -209,7 +151,7 @@ def _fig4b(runs: dict[str, ScenarioRun], out_dir: Path) -> str:
     if not cases:
         raise MissingRun(f"none of {list(UNCERTAIN)} completed in this replay")
     colors = ("tab:blue", "tab:orange", "tab:green", "tab:purple")
-    fig, axes = _new_figure(4, height=2.6)
+    fig, axes = new_figure(4, height=2.6)
     t = nom.col("t")
     for ax, (a, ref, label, scale) in zip(axes, _AXES):
         curves = [
@@ -230,7 +172,7 @@ def _fig4b(runs: dict[str, ScenarioRun], out_dir: Path) -> str:
         for y, kw in curves:
             ax.plot(t[:n], y, **kw)
         spread = np.max([np.abs(y - curves[1][0]) for y, _ in curves[2:]], axis=0)
-        _inset(
+        inset(
             ax,
             t[:n],
             [(y, {k: v for k, v in kw.items() if k != "label"}) for y, kw in curves],
@@ -238,15 +180,15 @@ def _fig4b(runs: dict[str, ScenarioRun], out_dir: Path) -> str:
         )
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
-    _legend_above(fig, axes[0], 2)
+    legend_above(fig, axes[0], 2)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle("Fig. 4b: mass and rotational-inertia uncertainty over nominal (gray boxes: zoomed insets)")
-    return _save(fig, out_dir, "fig4b")
+    return save_figure(fig, out_dir, "fig4b")
 
 
 def _fig4c(runs: dict[str, ScenarioRun], out_dir: Path) -> str:
     (r,) = need(runs, NOISE)
-    fig, axes = _new_figure(4, height=2.6)
+    fig, axes = new_figure(4, height=2.6)
     t = r.col("t")
     for ax, (a, ref, label, scale) in zip(axes, _AXES):
         curves = [
@@ -257,18 +199,18 @@ def _fig4c(runs: dict[str, ScenarioRun], out_dir: Path) -> str:
             ax.plot(t, y, **kw)
         if a in ("z", "psi"):
             window = _peak_window(t, curves[0][0], 2.0 if a == "z" else 0.6)
-            _inset(ax, t, [(y, {k: v for k, v in kw.items() if k != "label"}) for y, kw in curves], window)
+            inset(ax, t, [(y, {k: v for k, v in kw.items() if k != "label"}) for y, kw in curves], window)
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
-    _legend_above(fig, axes[0], 2)
+    legend_above(fig, axes[0], 2)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(r"Fig. 4c: tracking under measurement noise (zoomed insets on $Z$ and $\psi$)")
-    return _save(fig, out_dir, "fig4c")
+    return save_figure(fig, out_dir, "fig4c")
 
 
 def _fig5(runs: dict[str, ScenarioRun], out_dir: Path) -> str:
     (r,) = need(runs, NOISE)
-    fig, axes = _new_figure(2, height=2.8)
+    fig, axes = new_figure(2, height=2.8)
     t = r.col("t")
     deg = 180.0 / math.pi
     for ax, (bar, d, sym) in zip(axes, (("theta_bar", "theta_d", "theta"), ("phi_bar", "phi_d", "phi"))):
@@ -282,27 +224,27 @@ def _fig5(runs: dict[str, ScenarioRun], out_dir: Path) -> str:
         for y, kw in curves:
             ax.plot(t, y, **kw)
         mid = 0.5 * (WINDOW_START_S + float(t[-1]))
-        _inset(ax, t, [(y, {k: v for k, v in kw.items() if k != "label"}) for y, kw in curves], (mid - 0.5, mid + 0.5))
+        inset(ax, t, [(y, {k: v for k, v in kw.items() if k != "label"}) for y, kw in curves], (mid - 0.5, mid + 0.5))
         ax.set_ylabel(rf"$\{sym}$ (deg)")
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper left", fontsize=8)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(f"Fig. 5: synthetic controls with DSC filters under noisy measurements ({NOISE})")
-    return _save(fig, out_dir, "fig5")
+    return save_figure(fig, out_dir, "fig5")
 
 
 def _fig_scenario(r: ScenarioRun, out_dir: Path) -> str:
-    fig, axes = _new_figure(4)
+    fig, axes = new_figure(4)
     t = r.col("t")
     for ax, (a, ref, label, scale) in zip(axes, _AXES):
         ax.plot(t, r.col(ref) * scale, **_REF, label="reference")
         ax.plot(t, r.col(a) * scale, **_BLACK, label=r.key)
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
-    _legend_above(fig, axes[0], 2)
+    legend_above(fig, axes[0], 2)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(f"Tracking: {r.key}")
-    return _save(fig, out_dir, f"scenario-{r.key}")
+    return save_figure(fig, out_dir, f"scenario-{r.key}")
 
 
 PAPER_FIGURES: tuple[tuple[str, str, str, Callable[[dict[str, ScenarioRun], Path], str]], ...] = (
@@ -351,27 +293,16 @@ PAPER_FIGURES: tuple[tuple[str, str, str, Callable[[dict[str, ScenarioRun], Path
 
 def draw_figures(runs: Sequence[ScenarioRun], out_dir: Path) -> list[FigureResult]:
     by_key = {r.key: r for r in runs}
-    out = []
-    for key, title, caption, draw in PAPER_FIGURES:
-        res = FigureResult(key, title, caption)
-        try:
-            res.path = draw(by_key, out_dir)
-        except MissingRun as exc:
-            res.error = f"not drawn: {exc}"
-        except Exception as exc:  # noqa: BLE001 - a plotting bug must not lose the runs or the other figures
-            res.error, res.failed = f"not drawn: {type(exc).__name__}: {exc}", True
-        out.append(res)
+    out = [
+        draw_figure(key, title, caption, functools.partial(draw, by_key, out_dir), MissingRun)
+        for key, title, caption, draw in PAPER_FIGURES
+    ]
     paper_keys = {NOMINAL, OFFSET, WIND, NOISE, *UNCERTAIN}
     for r in runs:
         if r.key in paper_keys or not r.ok:
             continue
-        res = FigureResult(f"scenario-{r.key}", f"Scenario {r.key}", f"Tracking of {r.key}'s reference.")
-        try:
-            res.path = _fig_scenario(r, out_dir)
-        except Exception as exc:  # noqa: BLE001 - as above
-            res.error, res.failed = f"not drawn: {type(exc).__name__}: {exc}", True
-        out.append(res)
+        draw = functools.partial(_fig_scenario, r, out_dir)
+        out.append(
+            draw_figure(f"scenario-{r.key}", f"Scenario {r.key}", f"Tracking of {r.key}'s reference.", draw, MissingRun)
+        )
     return out
-
-
-# ============================================================================ settings

@@ -49,7 +49,6 @@ import numpy as np
 from dscquad.tomlfile import dumps
 from missions.judge import Bounds, judge_run
 from missions.replay.claims import NEAR_PERFECT_FRACTION
-from missions.replay.document import render_html, render_markdown
 from missions.replay.flights import Transport, run_scenario
 from missions.replay.realism_figures import FIGURES
 from missions.replay.realism_report import report_blocks
@@ -65,6 +64,7 @@ from missions.replay.realism_rungs import (
     rung_documents,
     state_twin,
 )
+from missions.report import write_document
 from missions.runner import run_in_process
 from missions.scenario import parse
 
@@ -215,8 +215,7 @@ def run_ladder(
                 figures.append((title, "", f"{type(exc).__name__}: {exc}"))
         wall = time.perf_counter() - t0
         blocks = report_blocks(results, figures, command, started, wall, transport.name)
-        (stage / "report.md").write_text(render_markdown(blocks), encoding="utf-8")
-        (stage / "report.html").write_text(render_html(blocks, stage, "dscquad realism ladder"), encoding="utf-8")
+        write_document(blocks, stage, "dscquad realism ladder")
         final = out / REALISM_DIR
         if final.exists():
             old = Path(tempfile.mkdtemp(prefix=".realism-old-", dir=out))

@@ -1,6 +1,6 @@
 """The realism ladder's figures: tracking and estimation error per rung, and the tau sweeps.
 
-Drawn in the style of the replay's figures (missions/replay/figures.py).
+Drawn in the reports' figure style (missions/report/figures.py).
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 
 from missions.metrics import WINDOW_START_S
-from missions.replay.figures import _new_figure, _save
 from missions.replay.realism_rungs import SWEEP_DIVERGED_M, RungResult
+from missions.report import legend_above, new_figure, save_figure
 
 # ------------------------------------------------------------------------------------------- figures
 _COLORS = {
@@ -43,7 +43,7 @@ def _error_curve(ax: Any, r: RungResult, error_m: np.ndarray) -> None:
 
 def _fig_tracking(results: Sequence[RungResult], out: Path) -> str:
     groups = _by_base(results)
-    fig, axes = _new_figure(len(groups), height=3.0)
+    fig, axes = new_figure(len(groups), height=3.0)
     for ax, (base, rs) in zip(axes, groups.items()):
         for r in rs:
             if r.run.data is None:
@@ -60,16 +60,15 @@ def _fig_tracking(results: Sequence[RungResult], out: Path) -> str:
         ax.axvline(WINDOW_START_S, color="0.7", linewidth=0.8)
         ax.set_ylabel(f"|e_XY| (m), {base}")
         ax.grid(True, which="both", alpha=0.3)
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncols=3, fontsize=8, frameon=False)
+    legend_above(fig, axes[0], 3)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle("Realism ladder: horizontal tracking error of the true state, per rung")
-    return _save(fig, out, "realism-tracking")
+    return save_figure(fig, out, "realism-tracking")
 
 
 def _fig_estimation(results: Sequence[RungResult], out: Path) -> str:
     groups = _by_base(results)
-    fig, axes = _new_figure(len(groups), height=3.0)
+    fig, axes = new_figure(len(groups), height=3.0)
     for ax, (base, rs) in zip(axes, groups.items()):
         for r in rs:
             if r.run.data is None or "x_est" not in r.run.data:
@@ -78,16 +77,15 @@ def _fig_estimation(results: Sequence[RungResult], out: Path) -> str:
             _error_curve(ax, r, np.sqrt(sum((c(f"{a}_est") - c(a)) ** 2 for a in ("x", "y", "z"))))
         ax.set_ylabel(f"|estimate - truth| (m), {base}")
         ax.grid(True, which="both", alpha=0.3)
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncols=2, fontsize=8, frameon=False)
+    legend_above(fig, axes[0], 2)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle("Realism ladder: position estimation error the cascade flies on (sensor-level rungs)")
-    return _save(fig, out, "realism-estimation")
+    return save_figure(fig, out, "realism-estimation")
 
 
 def _fig_tau(results: Sequence[RungResult], out: Path) -> str:
     groups = _by_base(results)
-    fig, axes = _new_figure(len(groups), height=3.0)
+    fig, axes = new_figure(len(groups), height=3.0)
     for ax, (base, rs) in zip(axes, groups.items()):
         for r in rs:
             s = r.sweep
@@ -113,11 +111,10 @@ def _fig_tau(results: Sequence[RungResult], out: Path) -> str:
         ax.axvline(0.1, color="0.6", linestyle="--", linewidth=0.9, label="paper's tau = 0.1 s")
         ax.set_ylabel(f"max |e_X|, |e_Y| (m), {base}")
         ax.grid(True, which="both", alpha=0.3)
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncols=3, fontsize=8, frameon=False)
+    legend_above(fig, axes[0], 3)
     axes[-1].set_xlabel("tau_theta = tau_phi (s)")
     fig.suptitle(f"Realism ladder: tau sweep per rung (x: diverged, drawn at the sweep's {SWEEP_DIVERGED_M:g} m bound)")
-    return _save(fig, out, "realism-tau")
+    return save_figure(fig, out, "realism-tau")
 
 
 FIGURES: tuple[tuple[str, str, Callable[[Sequence[RungResult], Path], str]], ...] = (

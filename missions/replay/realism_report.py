@@ -9,16 +9,8 @@ from typing import Any
 
 from missions.metrics import WINDOW_START_S
 from missions.replay.claims import NEAR_PERFECT_FRACTION
-from missions.replay.document import (
-    Block,
-    BulletList,
-    Heading,
-    Image,
-    Paragraph,
-    Preformatted,
-    Table,
-)
-from missions.replay.realism_rungs import REALISM_DIR, RUNGS, TAU_RANGE_S, RungResult
+from missions.replay.realism_rungs import REALISM_DIR, RUNGS, TAU_RANGE_S, RungResult, TauSweep
+from missions.report import Block, BulletList, Heading, Image, Paragraph, Preformatted, Table
 
 #: The ladder's own bounds' basis (missions.replay.realism_rungs.rung_bounds): not repeated per finding.
 _BASIS = "the replay's 'almost perfect tracking' (1 % of 2 m)"
@@ -69,31 +61,36 @@ def _finding(r: RungResult, below: RungResult | None) -> str:
         text += f" Estimation error {est_rms:.2g} m RMS (3D)."
         if r.max_xy_m() > thr and r.rms_xy_m() < 3.0 * est_rms:
             text += " The controller tracks its estimate: the tracking error is the position source's, not the gains'."
-    s = r.sweep
-    if s is not None and s.error:
-        text += f" Tau sweep failed: {s.error}."
-    elif s is not None:
-        b_tau = s.best()
-        lo, hi = TAU_RANGE_S
-        n_bad = sum(o != "completed" for o in s.outcomes)
-        passing = s.passing()
-        if b_tau is None:
-            text += f" No tau in [{lo:g}, {hi:g}] s completed."
-        elif passing:
-            text += (
-                f" {len(passing)} of {len(s.taus)} taus of the sweep pass every criterion "
-                f"({', '.join(f'{t:.3g}' for t in passing)} s); the best, {b_tau[0]:.3g} s, tracks to max "
-                f"{b_tau[1]:.3g} m."
-            )
-        else:
-            common = Counter(c for f in s.failed for c in f.split("; ") if c).most_common(2)
-            text += (
-                f" No tau in [{lo:g}, {hi:g}] s passes every criterion (most failed: "
-                + ", ".join(f"{c} on {n} of {len(s.taus)}" for c, n in common)
-                + f"); the smallest error is at tau {b_tau[0]:.3g} s (max {b_tau[1]:.3g} m)."
-            )
-        if n_bad:
-            text += f" {n_bad} of {len(s.outcomes)} taus diverged or failed."
+    if r.sweep is not None:
+        text += _sweep_finding(r.sweep)
+    return text
+
+
+def _sweep_finding(s: TauSweep) -> str:
+    """What a rung's tau sweep found: the taus that pass every criterion, or what failed most."""
+    if s.error:
+        return f" Tau sweep failed: {s.error}."
+    b_tau = s.best()
+    lo, hi = TAU_RANGE_S
+    n_bad = sum(o != "completed" for o in s.outcomes)
+    passing = s.passing()
+    if b_tau is None:
+        text = f" No tau in [{lo:g}, {hi:g}] s completed."
+    elif passing:
+        text = (
+            f" {len(passing)} of {len(s.taus)} taus of the sweep pass every criterion "
+            f"({', '.join(f'{t:.3g}' for t in passing)} s); the best, {b_tau[0]:.3g} s, tracks to max "
+            f"{b_tau[1]:.3g} m."
+        )
+    else:
+        common = Counter(c for f in s.failed for c in f.split("; ") if c).most_common(2)
+        text = (
+            f" No tau in [{lo:g}, {hi:g}] s passes every criterion (most failed: "
+            + ", ".join(f"{c} on {n} of {len(s.taus)}" for c, n in common)
+            + f"); the smallest error is at tau {b_tau[0]:.3g} s (max {b_tau[1]:.3g} m)."
+        )
+    if n_bad:
+        text += f" {n_bad} of {len(s.outcomes)} taus diverged or failed."
     return text
 
 

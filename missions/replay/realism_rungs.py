@@ -184,7 +184,8 @@ class RungResult:
 
     def horizontal_error(self) -> np.ndarray:
         r = self.run
-        return np.hypot(r.col("x") - r.col("x_d"), r.col("y") - r.col("y_d"))
+        error: np.ndarray = np.hypot(r.col("x") - r.col("x_d"), r.col("y") - r.col("y_d"))
+        return error
 
     def window(self) -> np.ndarray:
         return self.run.col("t") >= WINDOW_START_S - 1e-9

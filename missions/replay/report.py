@@ -13,12 +13,8 @@ The report's first line says whether the replay is complete.
 from __future__ import annotations
 
 import dataclasses
-import importlib.metadata
 import inspect
-import os
-import platform
 import re
-import subprocess
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,19 +33,20 @@ from missions.replay.claims import (
     evaluate_claims,
     flight_test_checks,
 )
-from missions.replay.document import (
+from missions.replay.figures import draw_figures
+from missions.replay.runs import ReplaySettings, ScenarioRun, TlogInfo
+from missions.report import (
     Block,
     BulletList,
+    FigureResult,
     Heading,
-    Image,
     Link,
     Paragraph,
     Table,
-    render_html,
-    render_markdown,
+    figure_blocks,
+    software_blocks,
+    write_document,
 )
-from missions.replay.figures import FigureResult, draw_figures
-from missions.replay.runs import ReplaySettings, ScenarioRun, TlogInfo
 from missions.scenario import InitialState, PlantUncertainty, Scenario
 from sitl.sensors import NoiseParams
 from sitl.wind import WindParams
@@ -71,34 +68,6 @@ class Report:
             and not any(f.failed for f in self.figures)
             and not any(c.measured.startswith("error") for c in self.claims)
         )
-
-
-def _versions() -> list[tuple[str, str]]:
-    rows = [("python", f"{platform.python_version()} ({platform.python_implementation()})")]
-    for pkg in ("numpy", "scipy", "matplotlib", "pymavlink", "tqdm", "dscquad"):
-        try:
-            rows.append((pkg, importlib.metadata.version(pkg)))
-        except importlib.metadata.PackageNotFoundError:
-            rows.append((pkg, "not installed"))
-    rows.append(("platform", f"{platform.platform()}, {os.cpu_count()} CPUs"))
-    repo = Path(__file__).resolve().parents[1]
-    try:
-        head = subprocess.run(
-            ["git", "-C", str(repo), "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5
-        )
-        dirty = subprocess.run(
-            ["git", "-C", str(repo), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-        )
-        if head.returncode == 0:
-            rows.append(
-                ("dscquad commit", head.stdout.strip() + (" (with local changes)" if dirty.stdout.strip() else ""))
-            )
-    except (OSError, subprocess.SubprocessError):
-        pass
-    return rows
 
 
 def _integrator() -> str:
@@ -210,26 +179,25 @@ def _tlog_summary(tl: TlogInfo) -> str:
     return f"{tl.messages} messages over {tl.span_s:.1f} s ({kinds}){bad}"
 
 
-def _blocks(
-    runs: Sequence[ScenarioRun],
-    claims: Sequence[Claim],
-    figures: Sequence[FigureResult],
-    settings: ReplaySettings,
-    complete: bool,
-) -> list[Block]:
-    b: list[Block] = [Heading(1, "dscquad replay of Section V: DSC sliding-mode control of a quadrotor")]
-    failed = [r for r in runs if not r.ok]
+def _status(
+    runs: Sequence[ScenarioRun], claims: Sequence[Claim], figures: Sequence[FigureResult], complete: bool
+) -> Paragraph:
+    """The report's first line: COMPLETE, or INCOMPLETE with what failed."""
     if complete:
-        b.append(Paragraph(f"**COMPLETE**: all {len(runs)} scenarios completed and every figure was drawn."))
-    else:
-        why = "; ".join(f"{r.key} FAILED ({r.why()})" for r in failed)
-        broken = [f.title for f in figures if f.failed] + [c.key for c in claims if c.measured.startswith("error")]
-        if broken:
-            why = "; ".join(x for x in (why, "report errors in " + ", ".join(broken)) if x)
-        b.append(Paragraph(f"**INCOMPLETE**: {len(runs) - len(failed)} of {len(runs)} scenarios completed. {why}"))
-    b.append(
+        return Paragraph(f"**COMPLETE**: all {len(runs)} scenarios completed and every figure was drawn.")
+    failed = [r for r in runs if not r.ok]
+    why = "; ".join(f"{r.key} FAILED ({r.why()})" for r in failed)
+    broken = [f.title for f in figures if f.failed] + [c.key for c in claims if c.measured.startswith("error")]
+    if broken:
+        why = "; ".join(x for x in (why, "report errors in " + ", ".join(broken)) if x)
+    return Paragraph(f"**INCOMPLETE**: {len(runs) - len(failed)} of {len(runs)} scenarios completed. {why}")
+
+
+def _header(settings: ReplaySettings) -> list[Block]:
+    """How the replay was flown: transport, start, wall time, command and controller."""
+    b: list[Block] = [
         Paragraph(f"Transport: {settings.transport}. Started {settings.started_utc} UTC, took {settings.wall_s:.1f} s.")
-    )
+    ]
     if settings.command:
         b.append(Paragraph(f"Command: `{settings.command}`"))
     if settings.controller:
@@ -240,9 +208,12 @@ def _blocks(
                 "controller logs under those names, docs/controllers.md)."
             )
         )
+    return b
 
-    # --- scenarios
-    b.append(Heading(2, "Scenarios"))
+
+def _scenario_section(runs: Sequence[ScenarioRun]) -> list[Block]:
+    b: list[Block] = [Heading(2, "Scenarios")]
+    failed = [r for r in runs if not r.ok]
     rows = []
     for r in runs:
         m = r.metrics or {}
@@ -286,9 +257,11 @@ def _blocks(
                 "FAILED.txt; it feeds no figure and no claim.",
             )
         )
+    return b
 
-    # --- claims
-    b.append(Heading(2, "Claims of Section V"))
+
+def _claims_section(claims: Sequence[Claim]) -> list[Block]:
+    b: list[Block] = [Heading(2, "Claims of Section V")]
     held = sum(c.holds is True for c in claims)
     not_held = sum(c.holds is False for c in claims)
     unmeasured = sum(c.holds is None for c in claims)
@@ -314,11 +287,13 @@ def _blocks(
             "the exit code reflects failed runs only.",
         )
     )
+    return b
 
-    # --- what else a flight test would check
+
+def _checks_section(runs: Sequence[ScenarioRun]) -> list[Block]:
     checks = flight_test_checks(runs)
     n_hold = sum(c.verdict is not None and c.verdict.holds for c in checks)
-    b.append(Heading(2, "What else a flight test would check"))
+    b: list[Block] = [Heading(2, "What else a flight test would check")]
     b.append(
         Paragraph(
             f"Beside the paper's claims (their words and verdicts above are unchanged), every run judged on every "
@@ -329,21 +304,12 @@ def _blocks(
         )
     )
     b.append(Table(FLIGHT_CHECK_HEADERS, [c.row() for c in checks]))
+    return b
 
-    # --- figures
-    b.append(Heading(2, "Figures"))
-    for f in figures:
-        b.append(Heading(3, f.title))
-        if f.path:
-            b.append(Image(f.path, f.title))
-            b.append(Paragraph(f.caption))
-        else:
-            b.append(Paragraph(f"{f.title}: {f.error}"))
 
-    # --- settings
-    b.append(Heading(2, "Settings"))
+def _settings_section(runs: Sequence[ScenarioRun]) -> list[Block]:
+    b: list[Block] = [Heading(2, "Settings"), Paragraph(f"Integrator: {_integrator()}.")]
     loaded = [r for r in runs if r.scenario is not None]
-    b.append(Paragraph(f"Integrator: {_integrator()}."))
     b.append(
         Table(
             ["scenario", "duration (s)", "dt (s)", "steps", "reference", "settings off their defaults"],
@@ -422,9 +388,27 @@ def _blocks(
             ],
         )
     )
-    b.append(Heading(3, "Software"))
-    b.append(Table(["component", "version"], [list(r) for r in _versions()]))
-    return b
+    return b + software_blocks()
+
+
+def _blocks(
+    runs: Sequence[ScenarioRun],
+    claims: Sequence[Claim],
+    figures: Sequence[FigureResult],
+    settings: ReplaySettings,
+    complete: bool,
+) -> list[Block]:
+    return [
+        Heading(1, "dscquad replay of Section V: DSC sliding-mode control of a quadrotor"),
+        _status(runs, claims, figures, complete),
+        *_header(settings),
+        *_scenario_section(runs),
+        *_claims_section(claims),
+        *_checks_section(runs),
+        Heading(2, "Figures"),
+        *figure_blocks(figures),
+        *_settings_section(runs),
+    ]
 
 
 def build_report(runs: Sequence[ScenarioRun], out_dir: str | Path, settings: ReplaySettings) -> Report:
@@ -436,6 +420,5 @@ def build_report(runs: Sequence[ScenarioRun], out_dir: str | Path, settings: Rep
     claims = evaluate_claims(runs)
     report = Report(runs, claims, figures, out / "report.md", out / "report.html")
     blocks = _blocks(runs, claims, figures, settings, report.complete)
-    report.md_path.write_text(render_markdown(blocks), encoding="utf-8")
-    report.html_path.write_text(render_html(blocks, out, "dscquad replay report"), encoding="utf-8")
+    write_document(blocks, out, "dscquad replay report")
     return report

@@ -1,24 +1,16 @@
-r"""A small document model (headings, paragraphs, lists, tables, images) and its Markdown and HTML renderings.
+"""The two renderings of a document (:mod:`missions.report.document`): Markdown and one self-contained HTML page.
 
-Reports are built as a list of :data:`Block` values and rendered twice:
-Markdown with figures linked relatively, and one self-contained HTML page with
-the figures embedded (no network fetch).
+Markdown links its figures relatively (the PNGs sit next to it); the HTML page
+embeds them as base64 PNGs and fetches nothing.  :func:`write_document` writes
+both next to each other.
 
-Text may hold inline math between ``$`` signs in a small TeX subset (Greek
-letters, ``\bar``, ``\dot``, ``\ddot``, ``_`` subscripts, ``^`` superscripts,
-a few relations), written as the paper writes it.  It renders as Unicode
-letters with ``<sub>``/``<sup>``, in both renderings: no MathJax, nothing to
-fetch, and a Markdown viewer shows the same (:func:`math_html`).
-
->>> math_html(r"\bar\theta, \phi_d, \eta_1, |e_X|")
-'θ̄, φ<sub>d</sub>, η<sub>1</sub>, |e<sub>X</sub>|'
-
->>> print(render_markdown([Heading(2, "Claims"), Table(["claim", "holds"], [["lag", "yes"]])]))
-## Claims
+>>> from missions.report.document import Paragraph, Table
+>>> print(render_markdown([Paragraph("a | b"), Table(["x"], [["1 | 2"]])]))
+a | b
 <BLANKLINE>
-| claim | holds |
-|---|---|
-| lag | yes |
+| x |
+|---|
+| 1 \\| 2 |
 <BLANKLINE>
 """
 
@@ -28,117 +20,10 @@ import base64
 import html
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
-
-@dataclass(frozen=True)
-class Link:
-    text: str
-    href: str
-
-
-Cell = str | Link | tuple[Link, ...]
-
-
-@dataclass(frozen=True)
-class Heading:
-    level: int
-    text: str
-
-
-@dataclass(frozen=True)
-class Paragraph:
-    """Text with Markdown's ``**bold**`` and ```code``` marks."""
-
-    text: str
-
-
-@dataclass(frozen=True)
-class BulletList:
-    items: Sequence[Cell]
-
-
-@dataclass(frozen=True)
-class Table:
-    headers: Sequence[str]
-    rows: Sequence[Sequence[Cell]]
-
-
-@dataclass(frozen=True)
-class Image:
-    path: str
-    """Relative to the output folder."""
-    alt: str
-
-
-@dataclass(frozen=True)
-class Preformatted:
-    text: str
-
-
-Block = Heading | Paragraph | BulletList | Table | Image | Preformatted
-
-
-GREEK = {
-    "alpha": "α", "beta": "β", "gamma": "γ", "delta": "δ", "epsilon": "ε", "eta": "η", "theta": "θ",
-    "lambda": "λ", "mu": "μ", "sigma": "σ", "tau": "τ", "phi": "φ", "psi": "ψ", "omega": "ω",
-    "Theta": "Θ", "Phi": "Φ", "Psi": "Ψ", "Omega": "Ω", "Delta": "Δ",
-    "le": "≤", "ge": "≥", "approx": "≈", "times": "×", "cdot": "·", "pm": "±", "infty": "∞", "to": "→",
-}  # fmt: skip
-#: Accents as combining characters, put after the letter they mark.
-ACCENTS = {"bar": "\u0304", "overline": "\u0304", "dot": "\u0307", "ddot": "\u0308", "hat": "\u0302"}
-_MATH = re.compile(r"\$([^$`]+)\$")
-
-
-def _math_arg(tex: str, i: int) -> tuple[str, int]:
-    """The next argument at ``tex[i:]`` (a {group}, a \\command or one character), rendered, and where it ends."""
-    while i < len(tex) and tex[i] == " ":
-        i += 1
-    if i >= len(tex):
-        return "", i
-    if tex[i] == "{":
-        depth, j = 1, i + 1
-        while j < len(tex) and depth:
-            depth += {"{": 1, "}": -1}.get(tex[j], 0)
-            j += 1
-        return math_html(tex[i + 1 : j - 1]), j
-    if tex[i] == "\\":
-        m = re.match(r"\\([A-Za-z]+)", tex[i:])
-        if m:
-            name = m.group(1)
-            if name in ACCENTS:
-                inner, j = _math_arg(tex, i + m.end())
-                return inner + ACCENTS[name], j
-            return GREEK.get(name, name), i + m.end()
-    return html.escape(tex[i]), i + 1
-
-
-def math_html(tex: str) -> str:
-    """A TeX subset as Unicode with ``<sub>``/``<sup>`` (HTML-safe)."""
-    out, i = [], 0
-    while i < len(tex):
-        c = tex[i]
-        if c in "_^":
-            arg, i = _math_arg(tex, i + 1)
-            out.append(f"<sub>{arg}</sub>" if c == "_" else f"<sup>{arg}</sup>")
-        elif c in "\\{":
-            arg, i = _math_arg(tex, i)
-            out.append(arg)
-        else:
-            out.append(html.escape(c))
-            i += 1
-    return "".join(out)
-
-
-def math_text(tex: str) -> str:
-    """The same without markup (for alt texts): subscripts run on."""
-    return re.sub(r"</?su[bp]>", "", html.unescape(math_html(tex)))
-
-
-def with_math(text: str, plain: bool = False) -> str:
-    """``text`` with each ``$...$`` rendered (text outside is left as it is)."""
-    return _MATH.sub(lambda m: (math_text if plain else math_html)(m.group(1)), text)
+from missions.report.document import Block, BulletList, Cell, Heading, Image, Link, Paragraph, Table
+from missions.report.inline_math import MATH, math_html, with_math
 
 
 def _md_cell(c: Cell) -> str:
@@ -150,7 +35,7 @@ def _md_cell(c: Cell) -> str:
 
 def _html_text(text: str) -> str:
     """Escaped text with its math rendered (math is escaped by :func:`math_html` itself)."""
-    parts = _MATH.split(text)  # even: text, odd: math
+    parts = MATH.split(text)  # even: text, odd: math
     return "".join(math_html(p) if k % 2 else html.escape(p) for k, p in enumerate(parts))
 
 
@@ -226,3 +111,11 @@ def render_html(blocks: Sequence[Block], out_dir: Path, title: str) -> str:
             parts.append(f"<pre>{html.escape(b.text)}</pre>")
     parts.append("</body></html>")
     return "\n".join(parts) + "\n"
+
+
+def write_document(blocks: Sequence[Block], out_dir: Path, title: str, stem: str = "report") -> tuple[Path, Path]:
+    """``<stem>.md`` and ``<stem>.html`` of ``blocks`` in ``out_dir`` (where the figures' relative paths start)."""
+    md, page = out_dir / f"{stem}.md", out_dir / f"{stem}.html"
+    md.write_text(render_markdown(blocks), encoding="utf-8")
+    page.write_text(render_html(blocks, out_dir, title), encoding="utf-8")
+    return md, page
