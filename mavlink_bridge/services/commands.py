@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import math
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
@@ -207,120 +208,141 @@ class CommandService:
         return _bounded(n, e, d, home_d)
 
     def execute(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
-        v = self.ep.vehicle
-        c = cmd.command
-        if c == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            if cmd.p1 not in (0.0, 1.0):
-                raise BadArgument(f"Arm/disarm: param1 = {cmd.p1}: expected 0 or 1")
-            dialect = self.ep.dialect
-            force = cmd.p2 in (dialect.force_arm_magic, 21196.0)
-            if cmd.p1 == 1.0 and not force and not v.armed:
-                why = dialect.arm_refusal(v)
-                if why:
-                    return denied(why)
-            return v.arm(force) if cmd.p1 == 1.0 else v.disarm(force)
-        if c == M.MAV_CMD_NAV_TAKEOFF:
-            why = self.ep.dialect.takeoff_refusal(v)
+        """Run ``cmd`` through its handler (:data:`_HANDLERS`, keyed on MAV_CMD); UNSUPPORTED without one."""
+        handler = _HANDLERS.get(cmd.command)
+        if handler is None:
+            return CommandResult(Result.UNSUPPORTED)
+        return handler(self, link, peer, cmd, now_s)
+
+    # -- the handlers, one per MAV_CMD (same signature: see _Handler) ----------
+    def _arm_disarm(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
+        v, dialect = self.ep.vehicle, self.ep.dialect
+        if cmd.p1 not in (0.0, 1.0):
+            raise BadArgument(f"Arm/disarm: param1 = {cmd.p1}: expected 0 or 1")
+        force = cmd.p2 in (dialect.force_arm_magic, 21196.0)
+        if cmd.p1 == 1.0 and not force and not v.armed:
+            why = dialect.arm_refusal(v)
             if why:
                 return denied(why)
-            if self.ep.dialect.takeoff_alt_relative and not cmd.is_int:
-                cmd = replace(cmd, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT)
-            _, _, d = self._where(cmd)
-            yaw = math.radians(cmd.p4) if _finite(cmd.p4) else math.nan
-            return v.takeoff(d, yaw)
-        if c == M.MAV_CMD_NAV_LAND:
-            n, e, _ = self._where(cmd)
-            yaw = math.radians(cmd.p4) if _finite(cmd.p4) else math.nan
-            return v.land(n, e, yaw)
-        if c == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            return v.return_to_launch()
-        if c == M.MAV_CMD_NAV_LOITER_UNLIM:
-            n, e, d = self._where(cmd)
-            if any(_finite(x) for x in (n, e, d)) and v.armed and not v.landed:
-                return v.reposition(n, e, d)
-            return v.set_mode(FlightMode.HOLD)
-        if c == M.MAV_CMD_DO_SET_MODE:
-            base = int(cmd.p1) if _finite(cmd.p1) else 0
-            try:
-                mode = self.ep.dialect.mode_request(v, base, cmd.p2, cmd.p3)
-            except ModeError as exc:
-                raise BadArgument(str(exc)) from None
-            if mode is None:
-                return ACCEPTED
-            result = v.set_mode(mode)
-            if result.ok:
-                self.ep.dialect.mode_accepted()
-            return result
-        if c == M.MAV_CMD_DO_REPOSITION:
-            n, e, d = self._where(cmd)
-            d = _above_ground(d, v.home.down_m if v.home is not None else 0.0)
-            flags = int(cmd.p2) if _finite(cmd.p2) else 0
-            if v.mode is not FlightMode.HOLD and not flags & M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
-                return denied("Reposition denied: not in Hold and MAV_DO_REPOSITION_FLAGS_CHANGE_MODE not set")
-            speed = cmd.p1 if _finite(cmd.p1) else -1.0
-            yaw = cmd.p4 if _finite(cmd.p4) else math.nan
-            return v.reposition(n, e, d, yaw, speed)
-        if c == M.MAV_CMD_DO_CHANGE_SPEED:
-            kind = int(cmd.p1) if _finite(cmd.p1) else -1
-            if kind not in (0, 1, 2, 3):
-                raise BadArgument(f"Change speed: speed type {cmd.p1}: expected 0..3")
-            speed = cmd.p2
-            if not (_finite(speed) and (speed > 0.0 or speed in (-1.0, -2.0))):
-                raise BadArgument(f"Change speed: speed {speed}: expected > 0, -1 or -2")
-            return v.change_speed(SpeedKind(kind), speed)
-        if c == M.MAV_CMD_DO_SET_HOME:
-            if cmd.p1 == 1.0:
-                return v.set_home()
-            n, e, d = self._where(cmd)
-            if not all(_finite(x) for x in (n, e, d)):
-                raise BadArgument("Set home: position not given")
-            return v.set_home(n, e, d)
-        if c == M.MAV_CMD_MISSION_START:
-            off = self.ep.dialect.mission_seq_offset
-            first = int(cmd.p1) - off if _finite(cmd.p1) and cmd.p1 >= off else 0
-            return v.start_mission(first)
-        if c == M.MAV_CMD_DO_SET_MISSION_CURRENT:
-            if not _finite(cmd.p1) or cmd.p1 < -1:
-                raise BadArgument(f"Set mission current: item {cmd.p1}")
-            seq = v.mission_current if cmd.p1 == -1 else int(cmd.p1) - self.ep.dialect.mission_seq_offset
-            return v.set_mission_current(max(seq, 0))
-        if c == M.MAV_CMD_DO_PAUSE_CONTINUE:
-            if cmd.p1 == 0.0:
-                return v.pause_mission()
-            if cmd.p1 == 1.0:
-                return v.continue_mission()
-            raise BadArgument(f"Pause/continue: param1 = {cmd.p1}: expected 0 or 1")
-        if c == M.MAV_CMD_DO_FLIGHTTERMINATION:
-            if cmd.p1 > 0.5:
-                return v.kill()
+        return v.arm(force) if cmd.p1 == 1.0 else v.disarm(force)
+
+    def _takeoff(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
+        v = self.ep.vehicle
+        why = self.ep.dialect.takeoff_refusal(v)
+        if why:
+            return denied(why)
+        if self.ep.dialect.takeoff_alt_relative and not cmd.is_int:
+            cmd = replace(cmd, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT)
+        _, _, d = self._where(cmd)
+        return v.takeoff(d, _yaw_rad(cmd.p4))
+
+    def _land(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
+        n, e, _ = self._where(cmd)
+        return self.ep.vehicle.land(n, e, _yaw_rad(cmd.p4))
+
+    def _return_to_launch(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
+        return self.ep.vehicle.return_to_launch()
+
+    def _loiter_unlimited(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
+        v = self.ep.vehicle
+        n, e, d = self._where(cmd)
+        if any(_finite(x) for x in (n, e, d)) and v.armed and not v.landed:
+            return v.reposition(n, e, d)
+        return v.set_mode(FlightMode.HOLD)
+
+    def _set_mode(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
+        v = self.ep.vehicle
+        base = int(cmd.p1) if _finite(cmd.p1) else 0
+        try:
+            mode = self.ep.dialect.mode_request(v, base, cmd.p2, cmd.p3)
+        except ModeError as exc:
+            raise BadArgument(str(exc)) from None
+        if mode is None:
             return ACCEPTED
-        if c == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_interval(link, cmd)
-        if c == M.MAV_CMD_GET_MESSAGE_INTERVAL:
-            msg_id = int(cmd.p1) if _finite(cmd.p1) else -1
-            if msg_id not in self._streamable():
-                raise BadArgument(f"message {cmd.p1} is not streamed")
-            interval = link.interval_s(msg_id)
-            us = -1 if interval is None else round(interval * 1e6)
-            self._reply(link, peer, M.MAVLink_message_interval_message(msg_id, us))
-            return ACCEPTED
-        if c == M.MAV_CMD_REQUEST_MESSAGE:
-            msg_id = int(cmd.p1) if _finite(cmd.p1) else -1
-            return self._request_message(link, peer, msg_id, cmd, now_s)
-        if c == M.MAV_CMD_REQUEST_PROTOCOL_VERSION:
-            self._reply(link, peer, ProtocolVersionMessage())
-            return ACCEPTED
-        if c == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self._reply(link, peer, telemetry.autopilot_version(self.ep))
-            return ACCEPTED
-        if c == M.MAV_CMD_GET_HOME_POSITION:
-            return self._request_message(link, peer, M.MAVLINK_MSG_ID_HOME_POSITION, cmd, now_s)
-        return CommandResult(Result.UNSUPPORTED)
+        result = v.set_mode(mode)
+        if result.ok:
+            self.ep.dialect.mode_accepted()
+        return result
+
+    def _reposition(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
+        v = self.ep.vehicle
+        n, e, d = self._where(cmd)
+        d = _above_ground(d, v.home.down_m if v.home is not None else 0.0)
+        flags = int(cmd.p2) if _finite(cmd.p2) else 0
+        if v.mode is not FlightMode.HOLD and not flags & M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
+            return denied("Reposition denied: not in Hold and MAV_DO_REPOSITION_FLAGS_CHANGE_MODE not set")
+        speed = cmd.p1 if _finite(cmd.p1) else -1.0
+        yaw = cmd.p4 if _finite(cmd.p4) else math.nan
+        return v.reposition(n, e, d, yaw, speed)
+
+    def _change_speed(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
+        kind = int(cmd.p1) if _finite(cmd.p1) else -1
+        if kind not in (0, 1, 2, 3):
+            raise BadArgument(f"Change speed: speed type {cmd.p1}: expected 0..3")
+        speed = cmd.p2
+        if not (_finite(speed) and (speed > 0.0 or speed in (-1.0, -2.0))):
+            raise BadArgument(f"Change speed: speed {speed}: expected > 0, -1 or -2")
+        return self.ep.vehicle.change_speed(SpeedKind(kind), speed)
+
+    def _set_home(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
+        v = self.ep.vehicle
+        if cmd.p1 == 1.0:
+            return v.set_home()
+        n, e, d = self._where(cmd)
+        if not all(_finite(x) for x in (n, e, d)):
+            raise BadArgument("Set home: position not given")
+        return v.set_home(n, e, d)
+
+    def _mission_start(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
+        off = self.ep.dialect.mission_seq_offset
+        first = int(cmd.p1) - off if _finite(cmd.p1) and cmd.p1 >= off else 0
+        return self.ep.vehicle.start_mission(first)
+
+    def _set_mission_current(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
+        v = self.ep.vehicle
+        if not _finite(cmd.p1) or cmd.p1 < -1:
+            raise BadArgument(f"Set mission current: item {cmd.p1}")
+        seq = v.mission_current if cmd.p1 == -1 else int(cmd.p1) - self.ep.dialect.mission_seq_offset
+        return v.set_mission_current(max(seq, 0))
+
+    def _pause_continue(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
+        if cmd.p1 == 0.0:
+            return self.ep.vehicle.pause_mission()
+        if cmd.p1 == 1.0:
+            return self.ep.vehicle.continue_mission()
+        raise BadArgument(f"Pause/continue: param1 = {cmd.p1}: expected 0 or 1")
+
+    def _flight_termination(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
+        return self.ep.vehicle.kill() if cmd.p1 > 0.5 else ACCEPTED
+
+    def _get_interval(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
+        msg_id = int(cmd.p1) if _finite(cmd.p1) else -1
+        if msg_id not in self._streamable():
+            raise BadArgument(f"message {cmd.p1} is not streamed")
+        interval = link.interval_s(msg_id)
+        us = -1 if interval is None else round(interval * 1e6)
+        self._reply(link, peer, M.MAVLink_message_interval_message(msg_id, us))
+        return ACCEPTED
+
+    def _request_message_cmd(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
+        msg_id = int(cmd.p1) if _finite(cmd.p1) else -1
+        return self._request_message(link, peer, msg_id, cmd, now_s)
+
+    def _protocol_version(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
+        self._reply(link, peer, ProtocolVersionMessage())
+        return ACCEPTED
+
+    def _autopilot_capabilities(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
+        self._reply(link, peer, telemetry.autopilot_version(self.ep))
+        return ACCEPTED
+
+    def _home_position(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
+        return self._request_message(link, peer, M.MAVLINK_MSG_ID_HOME_POSITION, cmd, now_s)
 
     def _streamable(self) -> frozenset[int]:
         return telemetry.STREAMABLE | frozenset(self.ep.dialect.default_rates())
 
-    def _set_interval(self, link: Link, cmd: Command) -> CommandResult:
+    def _set_interval(self, link: Link, peer: Peer, cmd: Command, now_s: float) -> CommandResult:
         msg_id = int(cmd.p1) if _finite(cmd.p1) else -1
         if msg_id not in self._streamable():
             raise BadArgument(f"Set message interval: message {cmd.p1} is not streamed")
@@ -384,6 +406,38 @@ class CommandService:
         kind = ComponentMetadataMessage if msg_id == COMPONENT_METADATA_ID else ComponentInformationMessage
         self._reply(link, peer, kind(t_ms, crc, general_uri()))
         return ACCEPTED
+
+
+#: A command's handler: the service, the link and station it came from, the command, the endpoint time (s).
+_Handler = Callable[[CommandService, "Link", "Peer", Command, float], CommandResult]
+
+#: Every supported MAV_CMD and its handler (the module docstring's table); anything else is UNSUPPORTED.
+_HANDLERS: dict[int, _Handler] = {
+    M.MAV_CMD_COMPONENT_ARM_DISARM: CommandService._arm_disarm,
+    M.MAV_CMD_NAV_TAKEOFF: CommandService._takeoff,
+    M.MAV_CMD_NAV_LAND: CommandService._land,
+    M.MAV_CMD_NAV_RETURN_TO_LAUNCH: CommandService._return_to_launch,
+    M.MAV_CMD_NAV_LOITER_UNLIM: CommandService._loiter_unlimited,
+    M.MAV_CMD_DO_SET_MODE: CommandService._set_mode,
+    M.MAV_CMD_DO_REPOSITION: CommandService._reposition,
+    M.MAV_CMD_DO_CHANGE_SPEED: CommandService._change_speed,
+    M.MAV_CMD_DO_SET_HOME: CommandService._set_home,
+    M.MAV_CMD_MISSION_START: CommandService._mission_start,
+    M.MAV_CMD_DO_SET_MISSION_CURRENT: CommandService._set_mission_current,
+    M.MAV_CMD_DO_PAUSE_CONTINUE: CommandService._pause_continue,
+    M.MAV_CMD_DO_FLIGHTTERMINATION: CommandService._flight_termination,
+    M.MAV_CMD_SET_MESSAGE_INTERVAL: CommandService._set_interval,
+    M.MAV_CMD_GET_MESSAGE_INTERVAL: CommandService._get_interval,
+    M.MAV_CMD_REQUEST_MESSAGE: CommandService._request_message_cmd,
+    M.MAV_CMD_REQUEST_PROTOCOL_VERSION: CommandService._protocol_version,
+    M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: CommandService._autopilot_capabilities,
+    M.MAV_CMD_GET_HOME_POSITION: CommandService._home_position,
+}
+
+
+def _yaw_rad(p4_deg: float) -> float:
+    """A command's param4 yaw, degrees, in radians; NaN (not given) when it is not finite."""
+    return math.radians(p4_deg) if _finite(p4_deg) else math.nan
 
 
 #: How far from home a commanded position may be (horizontally, and in altitude).
