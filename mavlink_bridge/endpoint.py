@@ -17,7 +17,15 @@ from mavlink_bridge.gcs_link import EndpointStats
 
 if TYPE_CHECKING:
     from mavlink_bridge.dialect import Dialect
-    from mavlink_bridge.services.sticks import StickService
+
+
+class RcChannelsSource(Protocol):
+    """What telemetry needs of the stick service (:class:`mavlink_bridge.services.sticks.StickService`): its
+    RC_CHANNELS.  Declared here, so that this view does not import the service that imports it."""
+
+    def rc_channels(self, time_boot_ms: int) -> mavlink.MAVLink_message:
+        """RC_CHANNELS as the sticks stand (``time_boot_ms``: the vehicle's boot time, ms)."""
+        ...
 
 
 class Endpoint(Protocol):
@@ -25,8 +33,12 @@ class Endpoint(Protocol):
     origin: GeoOrigin
     stats: EndpointStats
     dialect: Dialect
-    sticks: StickService
     metadata: dict[str, bytes]
+
+    @property
+    def sticks(self) -> RcChannelsSource:
+        """The stick service (read-only here: any object with ``rc_channels`` will do)."""
+        ...
 
     def broadcast(self, msg: mavlink.MAVLink_message) -> None:
         """Send on every link."""

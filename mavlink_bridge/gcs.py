@@ -113,21 +113,7 @@ class GcsEndpoint:
         gcs_local_port: int | None = None,
         api_local_port: int | None = None,
     ) -> None:
-        if bind_host != "127.0.0.1":
-            raise ValueError(f"bind_host = {bind_host!r}: this endpoint binds 127.0.0.1 only")
-        if not 0 <= instance < 100:
-            raise ValueError(f"instance = {instance!r}: expected 0..99")
-        if api_local_port is None and (problem := api_port_problem(api_port, instance)):
-            raise ValueError(problem)
-        if sysid is None:
-            sysid = instance + 1  # PX4 SITL: MAV_SYS_ID = px4_instance + 1 (rcS)
-        if not 1 <= sysid <= 255:
-            raise ValueError(f"sysid = {sysid!r}: expected 1..255")
-        if signing_key is not None:
-            if len(signing_key) != 32:
-                raise ValueError(f"signing_key: expected 32 bytes, got {len(signing_key)}")
-            if signing_clock is None:
-                raise ValueError("signing_key needs signing_clock (a wall clock such as time.time) for timestamps")
+        sysid = _checked_sysid(bind_host, api_port, instance, sysid, signing_key, signing_clock, api_local_port)
         self.vehicle = vehicle
         self.sysid, self.compid = sysid, compid
         self.dialect: Dialect = make_dialect(dialect, vehicle.params, sysid)
@@ -144,23 +130,7 @@ class GcsEndpoint:
         )
         try:
             for link_id, (name, local, remote, column) in enumerate(specs):
-                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                try:
-                    sock.setblocking(False)
-                    sock.bind((bind_host, local))
-                except OSError as exc:
-                    sock.close()
-                    raise LinkError(
-                        exc.errno, f"cannot bind UDP {bind_host}:{local} (the {name} link): {exc.strerror}"
-                    ) from None
-                mav = self.dialect.module.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-                if signing_key is not None:
-                    mav.signing.secret_key = signing_key
-                    mav.signing.sign_outgoing = True
-                    mav.signing.link_id = link_id
-                    mav.signing.allow_unsigned_callback = refuse_unsigned
-                link = Link(name, sock, ("127.0.0.1", remote), mav, column, self.stats, self.dialect.default_rates())
-                self.links.append(link)
+                self.links.append(self._open_link(link_id, name, bind_host, local, remote, column))
         except OSError:
             self.close()
             raise
@@ -179,6 +149,23 @@ class GcsEndpoint:
         self._statustext_id = 0
         self._pending: list[mavlink.MAVLink_message] = []
         self._reached: tuple[int, int, float] | None = None  # (seq, repeats left, next at) of MISSION_ITEM_REACHED
+
+    def _open_link(self, link_id: int, name: str, host: str, local: int, remote: int, column: int) -> Link:
+        """The link ``name``: a non-blocking UDP socket bound to ``host:local`` that sends to ``remote``."""
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.setblocking(False)
+            sock.bind((host, local))
+        except OSError as exc:
+            sock.close()
+            raise LinkError(exc.errno, f"cannot bind UDP {host}:{local} (the {name} link): {exc.strerror}") from None
+        mav = self.dialect.module.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
+        if self._signing_key is not None:
+            mav.signing.secret_key = self._signing_key
+            mav.signing.sign_outgoing = True
+            mav.signing.link_id = link_id
+            mav.signing.allow_unsigned_callback = refuse_unsigned
+        return Link(name, sock, ("127.0.0.1", remote), mav, column, self.stats, self.dialect.default_rates())
 
     # -- the loop's interface -------------------------------------------------
     def sockets(self) -> list[socket.socket]:
@@ -332,46 +319,60 @@ class GcsEndpoint:
         if not self._for_us(msg):
             self.stats.not_for_us += 1
             return
-        if t in ("COMMAND_LONG", "COMMAND_INT"):
-            self.commands.handle(link, peer, msg, now_s)
-        elif t.startswith("PARAM_"):
-            self.params.handle(link, peer, msg)
-        elif t.startswith("MISSION_"):
-            self.missions.handle(link, peer, msg, now_s)
-        elif t in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
-            if not self.dialect.accepts_setpoints(self.vehicle):
-                self.stats.setpoints_dropped += 1  # ArduPilot: used in GUIDED only, silently ignored otherwise
-                return
-            try:
-                sp = decode_setpoint(self, msg)
-            except SetpointError:
-                self.stats.setpoints_dropped += 1
-                return
-            self.stats.setpoints += 1
-            self.vehicle.offboard_setpoint(sp)
-            self.dialect.setpoint_received(self.vehicle)
-        elif t in ("MANUAL_CONTROL", "RC_CHANNELS_OVERRIDE"):
-            self.sticks.handle(self.sysid, msg)
-        elif t == "REQUEST_DATA_STREAM":
-            self.dialect.request_data_stream(link, msg.req_stream_id, msg.req_message_rate, msg.start_stop)
-        elif t == "SET_MODE":
-            try:
-                result = self.commands.execute(link, peer, self._set_mode_command(msg), now_s)
-            except BadArgument as exc:
-                self.statustext(M.MAV_SEVERITY_WARNING, str(exc))
-                return
-            if not result.ok:
-                self.statustext_result(result)
-        elif t == "FILE_TRANSFER_PROTOCOL":
-            for reply in self.ftp.handle(msg, peer):
-                link.send(reply, peer)
-        elif t == "PING":
-            if msg.target_system == 0:  # a ping request: answer it (the ping protocol)
-                link.send(M.MAVLink_ping_message(msg.time_usec, msg.seq, peer.sysid, peer.compid), peer)
-        elif t == "TIMESYNC":
-            if msg.tc1 == 0:  # a request: answer with our time (target fields only where the dialect has them)
-                targets = (peer.sysid, peer.compid) if "target_system" in M.MAVLink_timesync_message.fieldnames else ()
-                link.send(M.MAVLink_timesync_message(int(now_s * 1e9), msg.ts1, *targets), peer)
+        handler = _HANDLERS.get(t) or _HANDLERS_BY_PREFIX.get(t.partition("_")[0])
+        if handler is not None:
+            handler(self, link, peer, msg, now_s)
+
+    # -- the handlers, one per message type (or family: PARAM_*, MISSION_*) -------------
+    def _on_command(self, link: Link, peer: Peer, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        self.commands.handle(link, peer, msg, now_s)
+
+    def _on_param(self, link: Link, peer: Peer, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        self.params.handle(link, peer, msg)
+
+    def _on_mission(self, link: Link, peer: Peer, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        self.missions.handle(link, peer, msg, now_s)
+
+    def _on_setpoint(self, link: Link, peer: Peer, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        if not self.dialect.accepts_setpoints(self.vehicle):
+            self.stats.setpoints_dropped += 1  # ArduPilot: used in GUIDED only, silently ignored otherwise
+            return
+        try:
+            sp = decode_setpoint(self, msg)
+        except SetpointError:
+            self.stats.setpoints_dropped += 1
+            return
+        self.stats.setpoints += 1
+        self.vehicle.offboard_setpoint(sp)
+        self.dialect.setpoint_received(self.vehicle)
+
+    def _on_sticks(self, link: Link, peer: Peer, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        self.sticks.handle(self.sysid, msg)
+
+    def _on_request_data_stream(self, link: Link, peer: Peer, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        self.dialect.request_data_stream(link, msg.req_stream_id, msg.req_message_rate, msg.start_stop)
+
+    def _on_set_mode(self, link: Link, peer: Peer, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        try:
+            result = self.commands.execute(link, peer, self._set_mode_command(msg), now_s)
+        except BadArgument as exc:
+            self.statustext(M.MAV_SEVERITY_WARNING, str(exc))
+            return
+        if not result.ok:
+            self.statustext_result(result)
+
+    def _on_ftp(self, link: Link, peer: Peer, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        for reply in self.ftp.handle(msg, peer):
+            link.send(reply, peer)
+
+    def _on_ping(self, link: Link, peer: Peer, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        if msg.target_system == 0:  # a ping request: answer it (the ping protocol)
+            link.send(M.MAVLink_ping_message(msg.time_usec, msg.seq, peer.sysid, peer.compid), peer)
+
+    def _on_timesync(self, link: Link, peer: Peer, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        if msg.tc1 == 0:  # a request: answer with our time (target fields only where the dialect has them)
+            targets = (peer.sysid, peer.compid) if "target_system" in M.MAVLink_timesync_message.fieldnames else ()
+            link.send(M.MAVLink_timesync_message(int(now_s * 1e9), msg.ts1, *targets), peer)
 
     # -- links and events ------------------------------------------------------------
     def _watch_links(self, now_s: float) -> None:
@@ -424,3 +425,51 @@ class GcsEndpoint:
         wall = int((self._signing_clock() - SIGNING_EPOCH_S) * 1e5)
         if wall > link.mav.signing.timestamp:
             link.mav.signing.timestamp = wall
+
+
+def _checked_sysid(
+    bind_host: str,
+    api_port: int,
+    instance: int,
+    sysid: int | None,
+    signing_key: bytes | None,
+    signing_clock: Callable[[], float] | None,
+    api_local_port: int | None,
+) -> int:
+    """The endpoint's system id (``instance + 1`` unless given), or ValueError naming the argument out of range."""
+    if bind_host != "127.0.0.1":
+        raise ValueError(f"bind_host = {bind_host!r}: this endpoint binds 127.0.0.1 only")
+    if not 0 <= instance < 100:
+        raise ValueError(f"instance = {instance!r}: expected 0..99")
+    if api_local_port is None and (problem := api_port_problem(api_port, instance)):
+        raise ValueError(problem)
+    if sysid is None:
+        sysid = instance + 1  # PX4 SITL: MAV_SYS_ID = px4_instance + 1 (rcS)
+    if not 1 <= sysid <= 255:
+        raise ValueError(f"sysid = {sysid!r}: expected 1..255")
+    if signing_key is not None:
+        if len(signing_key) != 32:
+            raise ValueError(f"signing_key: expected 32 bytes, got {len(signing_key)}")
+        if signing_clock is None:
+            raise ValueError("signing_key needs signing_clock (a wall clock such as time.time) for timestamps")
+    return sysid
+
+
+_Handler = Callable[[GcsEndpoint, Link, Peer, mavlink.MAVLink_message, float], None]
+
+#: Every message type served (besides HEARTBEAT, which any component may send) and its handler.
+_HANDLERS: dict[str, _Handler] = {
+    "COMMAND_LONG": GcsEndpoint._on_command,
+    "COMMAND_INT": GcsEndpoint._on_command,
+    "SET_POSITION_TARGET_LOCAL_NED": GcsEndpoint._on_setpoint,
+    "SET_POSITION_TARGET_GLOBAL_INT": GcsEndpoint._on_setpoint,
+    "MANUAL_CONTROL": GcsEndpoint._on_sticks,
+    "RC_CHANNELS_OVERRIDE": GcsEndpoint._on_sticks,
+    "REQUEST_DATA_STREAM": GcsEndpoint._on_request_data_stream,
+    "SET_MODE": GcsEndpoint._on_set_mode,
+    "FILE_TRANSFER_PROTOCOL": GcsEndpoint._on_ftp,
+    "PING": GcsEndpoint._on_ping,
+    "TIMESYNC": GcsEndpoint._on_timesync,
+}
+#: The families of messages a service takes whole, by the type name's first word: PARAM_* and MISSION_*.
+_HANDLERS_BY_PREFIX: dict[str, _Handler] = {"PARAM": GcsEndpoint._on_param, "MISSION": GcsEndpoint._on_mission}

@@ -9,6 +9,7 @@ to answer with.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 from autopilot.vehicle import Home
@@ -102,44 +103,77 @@ def position(
 
 def decode(raw: RawItem, origin: GeoOrigin, home: Home | None) -> MissionItem:
     """A mission item from MISSION_ITEM_INT fields, or ItemError."""
-    c = raw.command
-    p1, p2, p4 = raw.param1, raw.param2, raw.param4
+    decoder = _DECODERS.get(raw.command)
+    if decoder is None:
+        raise ItemError(M.MAV_MISSION_UNSUPPORTED, f"command {raw.command} is not supported in missions")
+    p4 = raw.param4
     yaw = math.radians(p4) if p4 == p4 and math.isfinite(p4) else math.nan
     try:
-        if c == M.MAV_CMD_NAV_WAYPOINT:
-            n, e, d = position(raw.frame, raw.x, raw.y, raw.z, origin, home, optional=False)
-            hold = p1 if p1 == p1 and p1 > 0.0 else 0.0
-            acc = p2 if p2 == p2 and p2 > 0.0 else math.nan
-            return Waypoint(n, e, d, hold, acc, yaw)
-        if c == M.MAV_CMD_NAV_TAKEOFF:
-            n, e, d = position(raw.frame, raw.x, raw.y, raw.z, origin, home, optional=True)
-            if d != d:
-                raise ItemError(M.MAV_MISSION_INVALID_PARAM7, "takeoff altitude not given")
-            return Takeoff(d, n, e, yaw)
-        if c == M.MAV_CMD_NAV_LAND:
-            n, e, _ = position(raw.frame, raw.x, raw.y, raw.z, origin, home, optional=True)
-            return Land(n, e, yaw)
-        if c == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            return ReturnToLaunch()
-        if c == M.MAV_CMD_NAV_LOITER_TIME:
-            if not (p1 == p1 and p1 >= 0.0):
-                raise ItemError(M.MAV_MISSION_INVALID_PARAM1, f"loiter time {p1} s: expected >= 0")
-            n, e, d = position(raw.frame, raw.x, raw.y, raw.z, origin, home, optional=True)
-            return LoiterTime(p1, n, e, d, yaw)
-        if c == M.MAV_CMD_NAV_DELAY:
-            if not (p1 == p1 and p1 >= 0.0):
-                raise ItemError(M.MAV_MISSION_INVALID_PARAM1, "NAV_DELAY by time of day is not supported")
-            return Delay(p1)
-        if c == M.MAV_CMD_DO_CHANGE_SPEED:
-            kind = int(p1) if p1 == p1 else 1
-            if kind not in (0, 1, 2, 3):
-                raise ItemError(M.MAV_MISSION_INVALID_PARAM1, f"speed type {p1}: expected 0..3")
-            if not (p2 == p2 and (p2 > 0.0 or p2 in (-1.0, -2.0))):
-                raise ItemError(M.MAV_MISSION_INVALID_PARAM2, f"speed {p2}: expected > 0, -1 or -2")
-            return ChangeSpeed(p2, SpeedKind(kind))
+        return decoder(raw, origin, home, yaw)
     except MissionError as exc:
         raise ItemError(M.MAV_MISSION_INVALID, str(exc)) from None
-    raise ItemError(M.MAV_MISSION_UNSUPPORTED, f"command {c} is not supported in missions")
+
+
+# -- one decoder per MAV_CMD a mission may hold: (fields, origin, home, param4's yaw in rad) -> the item --------
+def _waypoint(raw: RawItem, origin: GeoOrigin, home: Home | None, yaw: float) -> MissionItem:
+    p1, p2 = raw.param1, raw.param2
+    n, e, d = position(raw.frame, raw.x, raw.y, raw.z, origin, home, optional=False)
+    hold = p1 if p1 == p1 and p1 > 0.0 else 0.0
+    acc = p2 if p2 == p2 and p2 > 0.0 else math.nan
+    return Waypoint(n, e, d, hold, acc, yaw)
+
+
+def _takeoff(raw: RawItem, origin: GeoOrigin, home: Home | None, yaw: float) -> MissionItem:
+    n, e, d = position(raw.frame, raw.x, raw.y, raw.z, origin, home, optional=True)
+    if d != d:
+        raise ItemError(M.MAV_MISSION_INVALID_PARAM7, "takeoff altitude not given")
+    return Takeoff(d, n, e, yaw)
+
+
+def _land(raw: RawItem, origin: GeoOrigin, home: Home | None, yaw: float) -> MissionItem:
+    n, e, _ = position(raw.frame, raw.x, raw.y, raw.z, origin, home, optional=True)
+    return Land(n, e, yaw)
+
+
+def _return_to_launch(raw: RawItem, origin: GeoOrigin, home: Home | None, yaw: float) -> MissionItem:
+    return ReturnToLaunch()
+
+
+def _loiter_time(raw: RawItem, origin: GeoOrigin, home: Home | None, yaw: float) -> MissionItem:
+    p1 = raw.param1
+    if not (p1 == p1 and p1 >= 0.0):
+        raise ItemError(M.MAV_MISSION_INVALID_PARAM1, f"loiter time {p1} s: expected >= 0")
+    n, e, d = position(raw.frame, raw.x, raw.y, raw.z, origin, home, optional=True)
+    return LoiterTime(p1, n, e, d, yaw)
+
+
+def _delay(raw: RawItem, origin: GeoOrigin, home: Home | None, yaw: float) -> MissionItem:
+    p1 = raw.param1
+    if not (p1 == p1 and p1 >= 0.0):
+        raise ItemError(M.MAV_MISSION_INVALID_PARAM1, "NAV_DELAY by time of day is not supported")
+    return Delay(p1)
+
+
+def _change_speed(raw: RawItem, origin: GeoOrigin, home: Home | None, yaw: float) -> MissionItem:
+    p1, p2 = raw.param1, raw.param2
+    kind = int(p1) if p1 == p1 else 1
+    if kind not in (0, 1, 2, 3):
+        raise ItemError(M.MAV_MISSION_INVALID_PARAM1, f"speed type {p1}: expected 0..3")
+    if not (p2 == p2 and (p2 > 0.0 or p2 in (-1.0, -2.0))):
+        raise ItemError(M.MAV_MISSION_INVALID_PARAM2, f"speed {p2}: expected > 0, -1 or -2")
+    return ChangeSpeed(p2, SpeedKind(kind))
+
+
+#: Every MAV_CMD a mission may hold and its decoder; anything else is MAV_MISSION_UNSUPPORTED.
+_DECODERS: dict[int, Callable[[RawItem, GeoOrigin, Home | None, float], MissionItem]] = {
+    M.MAV_CMD_NAV_WAYPOINT: _waypoint,
+    M.MAV_CMD_NAV_TAKEOFF: _takeoff,
+    M.MAV_CMD_NAV_LAND: _land,
+    M.MAV_CMD_NAV_RETURN_TO_LAUNCH: _return_to_launch,
+    M.MAV_CMD_NAV_LOITER_TIME: _loiter_time,
+    M.MAV_CMD_NAV_DELAY: _delay,
+    M.MAV_CMD_DO_CHANGE_SPEED: _change_speed,
+}
 
 
 def encode(seq: int, item: MissionItem, origin: GeoOrigin, home: Home | None) -> RawItem:

@@ -95,39 +95,46 @@ class FtpService:
             self._sessions.clear()
             return [reply(True)]
         if opcode in (OP_OPEN_RO, OP_CRC32):
-            path = self._path(data)
-            if path not in self.files:
-                return nak(ERR_FILE_NOT_FOUND)
-            content = self.files[path]
-            if opcode == OP_CRC32:
-                return [reply(True, struct.pack("<I", zlib.crc32(content)))]
-            if len(self._sessions) >= MAX_SESSIONS:
-                return nak(ERR_NO_SESSIONS)
-            sess = next(i for i in range(256) if i not in self._sessions)
-            self._sessions[sess] = path
-            return [reply(True, struct.pack("<I", len(content)), sess=sess)]
+            return self._open(opcode, self._path(data), reply)
         if opcode in (OP_READ, OP_BURST):
-            if session not in self._sessions:
-                return nak(ERR_INVALID_SESSION)
-            content = self.files[self._sessions[session]]
-            if offset >= len(content):
-                return nak(ERR_EOF)
-            if opcode == OP_READ:
-                return [reply(True, content[offset : offset + min(size or MAX_DATA, MAX_DATA)], at=offset)]
-            out = []
-            for k in range(BURST_PACKETS):
-                at = offset + k * MAX_DATA
-                chunk = content[at : at + MAX_DATA]
-                last = at + MAX_DATA >= len(content) or k == BURST_PACKETS - 1
-                out.append(reply(True, chunk, at=at, burst_done=int(last), n=k + 1))
-                if last:
-                    break
-            return out
+            return self._read(opcode, session, offset, size, reply)
         if opcode == OP_LIST:
             return self._list(self._path(data), offset, reply)
         if opcode in WRITING_OPS:
             return nak(ERR_FILE_PROTECTED)
         return nak(ERR_UNKNOWN_COMMAND)
+
+    def _open(self, opcode: int, path: str, reply: Reply) -> list[mavlink.MAVLink_message]:
+        """OpenFileRO (a session on ``path``, its size) or CalcFileCRC32 (its CRC-32)."""
+        if path not in self.files:
+            return [reply(False, bytes([ERR_FILE_NOT_FOUND]))]
+        content = self.files[path]
+        if opcode == OP_CRC32:
+            return [reply(True, struct.pack("<I", zlib.crc32(content)))]
+        if len(self._sessions) >= MAX_SESSIONS:
+            return [reply(False, bytes([ERR_NO_SESSIONS]))]
+        sess = next(i for i in range(256) if i not in self._sessions)
+        self._sessions[sess] = path
+        return [reply(True, struct.pack("<I", len(content)), sess=sess)]
+
+    def _read(self, opcode: int, session: int, offset: int, size: int, reply: Reply) -> list[mavlink.MAVLink_message]:
+        """ReadFile (one packet from ``offset``) or BurstReadFile (up to :data:`BURST_PACKETS`) of a session."""
+        if session not in self._sessions:
+            return [reply(False, bytes([ERR_INVALID_SESSION]))]
+        content = self.files[self._sessions[session]]
+        if offset >= len(content):
+            return [reply(False, bytes([ERR_EOF]))]
+        if opcode == OP_READ:
+            return [reply(True, content[offset : offset + min(size or MAX_DATA, MAX_DATA)], at=offset)]
+        out = []
+        for k in range(BURST_PACKETS):
+            at = offset + k * MAX_DATA
+            chunk = content[at : at + MAX_DATA]
+            last = at + MAX_DATA >= len(content) or k == BURST_PACKETS - 1
+            out.append(reply(True, chunk, at=at, burst_done=int(last), n=k + 1))
+            if last:
+                break
+        return out
 
     def _list(self, directory: str, offset: int, reply: Reply) -> list[mavlink.MAVLink_message]:
         """ListDirectory: entries ``F<name>\\t<size>`` and ``D<name>`` NUL-separated, from entry ``offset``."""

@@ -123,29 +123,38 @@ class MissionService:
         elif t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
             self._on_item(link, peer, msg, now_s)
         elif t == "MISSION_REQUEST_LIST":
-            n = len(self._items()) + off if mission_type == M.MAV_MISSION_TYPE_MISSION else 0
-            n = len(self.stored[mission_type]) if mission_type in self.stored else n
-            link.send(M.MAVLink_mission_count_message(peer.sysid, peer.compid, n, mission_type), peer)
+            self._on_request_list(link, peer, mission_type)
         elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
             self._on_request(link, peer, msg.seq, mission_type, t == "MISSION_REQUEST")
         elif t == "MISSION_CLEAR_ALL":
-            if mission_type not in KNOWN_TYPES:
-                self._ack(link, peer, M.MAV_MISSION_UNSUPPORTED, mission_type)
-                return
-            if mission_type in (M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_ALL):
-                self.ep.vehicle.clear_mission()
-                self.raw = []
-                self._mission_id = id(self.ep.vehicle.mission)
-            for kind in self.stored:
-                if mission_type in (kind, M.MAV_MISSION_TYPE_ALL):
-                    self._store(kind, [])
-            self._ack(link, peer, M.MAV_MISSION_ACCEPTED, mission_type)
+            self._on_clear_all(link, peer, mission_type)
         elif t == "MISSION_SET_CURRENT":
             result = self.ep.vehicle.set_mission_current(max(msg.seq - off, 0))
             if not result.ok:
                 self.ep.statustext_result(result)
         elif t == "MISSION_ACK":
             pass  # the end of a download; nothing to do
+
+    def _on_request_list(self, link: Link, peer: Peer, mission_type: int) -> None:
+        """A download starts: MISSION_COUNT of the list asked for (ArduPilot's count includes its home item)."""
+        off = self.ep.dialect.mission_seq_offset
+        n = len(self._items()) + off if mission_type == M.MAV_MISSION_TYPE_MISSION else 0
+        n = len(self.stored[mission_type]) if mission_type in self.stored else n
+        link.send(M.MAVLink_mission_count_message(peer.sysid, peer.compid, n, mission_type), peer)
+
+    def _on_clear_all(self, link: Link, peer: Peer, mission_type: int) -> None:
+        """MISSION_CLEAR_ALL of one list type (or all of them)."""
+        if mission_type not in KNOWN_TYPES:
+            self._ack(link, peer, M.MAV_MISSION_UNSUPPORTED, mission_type)
+            return
+        if mission_type in (M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_ALL):
+            self.ep.vehicle.clear_mission()
+            self.raw = []
+            self._mission_id = id(self.ep.vehicle.mission)
+        for kind in self.stored:
+            if mission_type in (kind, M.MAV_MISSION_TYPE_ALL):
+                self._store(kind, [])
+        self._ack(link, peer, M.MAV_MISSION_ACCEPTED, mission_type)
 
     def _ack(self, link: Link, peer: Peer, result: int, mission_type: int = M.MAV_MISSION_TYPE_MISSION) -> None:
         link.send(M.MAVLink_mission_ack_message(peer.sysid, peer.compid, result, mission_type), peer)

@@ -53,7 +53,8 @@ class ParamValueMessage(mavlink.MAVLink_param_value_message):
 
     def pack(self, mav: mavlink.MAVLink, force_mavlink1: bool = False) -> bytes:
         rest = struct.pack("<HH16sB", self.param_count, self.param_index, self._id, self.param_type)
-        return self._pack(mav, self.crc_extra, self._raw4 + rest, force_mavlink1)
+        packed: bytes = self._pack(mav, self.crc_extra, self._raw4 + rest, force_mavlink1)
+        return packed
 
 
 class ParamService:
