@@ -163,7 +163,7 @@ class VehicleLink:
             except (BlockingIOError, InterruptedError, ConnectionRefusedError):
                 return b""
             self._sender = addr
-            return data
+            return bytes(data)
 
         def write(buf: bytes) -> None:
             if self._peer is not None:  # nothing goes out before the vehicle is known
@@ -379,7 +379,7 @@ class VehicleLink:
             if msg.get_type() == "MISSION_ACK":
                 return int(msg.type)
             if not 0 <= msg.seq < len(items):
-                return M.MAV_MISSION_INVALID_SEQUENCE
+                return int(M.MAV_MISSION_INVALID_SEQUENCE)
             if last_sent is None or msg.seq > last_sent:
                 progress_by = time.monotonic() + timeout_s
             self._send_item(items, msg.seq)

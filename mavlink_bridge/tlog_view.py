@@ -25,6 +25,7 @@ import math
 from typing import BinaryIO
 
 from autopilot.vehicle import FlightMode
+from dscquad.conventions import wrap_pi
 from dscquad.geo import GeoOrigin
 from dscquad.types import VehicleState
 from mavlink_bridge import mavlink
@@ -48,7 +49,7 @@ def gcs_messages(state: VehicleState, origin: GeoOrigin, throttle_pct: int = 0) 
     """ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT and VFR_HUD of one measured state (home at the origin)."""
     s = state
     t_ms = (s.time_us // 1000) & 0xFFFFFFFF
-    yaw = (s.yaw_rad + math.pi) % (2.0 * math.pi) - math.pi
+    yaw = wrap_pi(s.yaw_rad)
     lat, lon = origin.to_global(s.north_m, s.east_m)
     alt_amsl = origin.alt_amsl_m - s.down_m
     hdg_deg = math.degrees(s.yaw_rad) % 360.0
