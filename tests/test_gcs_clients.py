@@ -9,6 +9,7 @@ package is not installed.
 from __future__ import annotations
 
 import asyncio
+import importlib.metadata
 import math
 import os
 import queue
@@ -197,11 +198,20 @@ def test_mavsdk_flies_twice_over_one_connection_with_an_explicit_disarm() -> Non
         assert loop.vehicle.armed and loop.vehicle.landed  # landed after the second flight, not yet disarmed
 
 
-def test_mavsdk_flies_three_sensor_level_sorties_each_landed_within_2_s_of_touchdown_and_auto_disarmed() -> None:
+@pytest.mark.parametrize(
+    "module",
+    ["mavsdk", "mavsdk_grpc"],
+    ids=["mavsdk3", "mavsdk4"],  # MAVSDK-Python 3 (PyPI mavsdk<4) and 4 (PyPI mavsdk-grpc): the same gRPC API
+)
+def test_mavsdk_flies_three_sensor_level_sorties_each_landed_within_2_s_of_touchdown_and_auto_disarmed(
+    module: str,
+) -> None:
     """At sensor level (the vehicle flies and reports its estimate, default GPS noise): arm, take off, land, three
     times over one connection.  Each time MAVSDK sees the vehicle on the ground within 2 s (simulation time) of the
     true touchdown, then disarmed by the vehicle itself (COM_DISARM_LAND), and armable again."""
-    mavsdk = pytest.importorskip("mavsdk", reason="MAVSDK-Python not installed (pip install -e '.[clients]')")
+    mavsdk = pytest.importorskip(module, reason="MAVSDK-Python not installed (pip install -e '.[clients]')")
+    if module == "mavsdk" and int(importlib.metadata.version("mavsdk").split(".")[0]) >= 4:
+        pytest.skip("mavsdk >= 4 is MAVSDK's native binding, another API (the gRPC one is mavsdk_grpc)")
     from missions.scenario import load_scenario
 
     log: list[str] = []
