@@ -9,7 +9,7 @@ package is not installed.
 from __future__ import annotations
 
 import asyncio
-import importlib.metadata
+import importlib.util
 import math
 import os
 import queue
@@ -198,20 +198,11 @@ def test_mavsdk_flies_twice_over_one_connection_with_an_explicit_disarm() -> Non
         assert loop.vehicle.armed and loop.vehicle.landed  # landed after the second flight, not yet disarmed
 
 
-@pytest.mark.parametrize(
-    "module",
-    ["mavsdk", "mavsdk_grpc"],
-    ids=["mavsdk3", "mavsdk4"],  # MAVSDK-Python 3 (PyPI mavsdk<4) and 4 (PyPI mavsdk-grpc): the same gRPC API
-)
-def test_mavsdk_flies_three_sensor_level_sorties_each_landed_within_2_s_of_touchdown_and_auto_disarmed(
-    module: str,
-) -> None:
+def test_mavsdk_flies_three_sensor_level_sorties_each_landed_within_2_s_of_touchdown_and_auto_disarmed() -> None:
     """At sensor level (the vehicle flies and reports its estimate, default GPS noise): arm, take off, land, three
     times over one connection.  Each time MAVSDK sees the vehicle on the ground within 2 s (simulation time) of the
     true touchdown, then disarmed by the vehicle itself (COM_DISARM_LAND), and armable again."""
-    mavsdk = pytest.importorskip(module, reason="MAVSDK-Python not installed (pip install -e '.[clients]')")
-    if module == "mavsdk" and int(importlib.metadata.version("mavsdk").split(".")[0]) >= 4:
-        pytest.skip("mavsdk >= 4 is MAVSDK's native binding, another API (the gRPC one is mavsdk_grpc)")
+    mavsdk = pytest.importorskip("mavsdk", reason="MAVSDK-Python not installed (pip install -e '.[clients]')")
     from missions.scenario import load_scenario
 
     log: list[str] = []
@@ -273,7 +264,9 @@ def test_mavsdk_flies_three_sensor_level_sorties_each_landed_within_2_s_of_touch
         try:
             asyncio.run(asyncio.wait_for(fly(), 240))
         except TimeoutError:
-            pytest.fail(f"MAVSDK sensor-level sorties timed out after {log}")
+            v = loop.vehicle  # what the vehicle itself said: MAVSDK only relays EXTENDED_SYS_STATE's landed_state
+            pytest.fail(f"MAVSDK sensor-level sorties timed out after {log}; the vehicle: {v.landed_state.name}, "
+                        f"armed {v.armed}")  # fmt: skip
         finally:
             stop.set()
             watcher.join(5)
@@ -282,6 +275,103 @@ def test_mavsdk_flies_three_sensor_level_sorties_each_landed_within_2_s_of_touch
         delays = [float(line.split()[3]) for line in log]
         assert all(0.0 <= d < 2.0 for d in delays), log
         assert all(float(line.split()[-3]) >= float(line.split()[3]) for line in log), log  # MAVSDK sees it after
+
+
+#: MAVSDK 4's native binding, as tested (PyPI ``mavsdk`` 4.1.0: the C++ library through ctypes, no mavsdk_server).
+MAVSDK_NATIVE = "mavsdk==4.1.0"
+
+
+@pytest.fixture(scope="session")
+def mavsdk_native(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A folder holding MAVSDK 4's native binding, installed for this session with a bounded ``pip --target``.
+
+    It installs the module ``mavsdk``, as MAVSDK-Python 3 does, so it lives outside the test environment and its
+    client runs in its own process with the folder first on its path."""
+    target = tmp_path_factory.mktemp("mavsdk-native")
+    cmd = [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(target), MAVSDK_NATIVE]
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    except subprocess.TimeoutExpired:
+        pytest.skip(f"pip install {MAVSDK_NATIVE} took over 300 s")
+    if done.returncode != 0:
+        pytest.skip(f"pip install {MAVSDK_NATIVE} failed: {done.stderr.strip().splitlines()[-1:]}")
+    return target
+
+
+@pytest.mark.parametrize("api", ["grpc", "native"])
+def test_mavsdk4_flies_three_sensor_level_sorties_each_landed_within_2_s_and_auto_disarmed(
+    api: str, request: pytest.FixtureRequest
+) -> None:
+    """MAVSDK 4 (``grpc``: MAVSDK-Python 4, PyPI mavsdk-grpc; ``native``: MAVSDK 4.1's native binding, its asyncio
+    API), its client tests/mavsdk4_sorties.py in its own process, flies the three sensor-level sorties: each
+    touchdown detected by the vehicle within 2 s (simulation time), seen by MAVSDK as not in air after it, then
+    disarmed by the vehicle itself (COM_DISARM_LAND)."""
+    from missions.scenario import load_scenario
+
+    env = dict(os.environ)
+    if api == "grpc":
+        if importlib.util.find_spec("mavsdk_grpc") is None:
+            pytest.skip("MAVSDK-Python 4 not installed (pip install -e '.[clients]': mavsdk-grpc)")
+        extra = [str(free_udp_port())]  # its mavsdk_server's gRPC port
+    else:
+        env["PYTHONPATH"] = str(request.getfixturevalue("mavsdk_native"))  # the binding first: it is `mavsdk` too
+        extra = []
+
+    port = free_udp_port()
+    touchdowns_s: list[float] = []
+    detected_s: list[float] = []
+    seen: list[tuple[str, float]] = []  # (the client's line, simulation time when it came)
+    script = Path(__file__).with_name("mavsdk4_sorties.py")
+    with live_vehicle(speed=2.0, api_port=port, scenario=load_scenario("nominal").with_level("hil")) as loop:
+        stop = threading.Event()
+
+        def watch_touchdowns() -> None:  # the truth, which MAVSDK never sees, and the vehicle's own detection
+            airborne, flying = False, False
+            while not stop.is_set():
+                on_ground, landed, t = loop.sim.model.on_ground, loop.vehicle.landed, loop.sim_time_s
+                if airborne and on_ground:
+                    touchdowns_s.append(t)
+                if flying and landed:
+                    detected_s.append(t)
+                airborne, flying = not on_ground, not landed
+                time.sleep(0.002)
+
+        watcher = threading.Thread(target=watch_touchdowns, daemon=True)
+        watcher.start()
+        client = subprocess.Popen(
+            [sys.executable, str(script), api, str(port), *extra],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            env=env,
+        )
+        try:
+            assert client.stdout is not None
+            deadline = time.monotonic() + 300.0
+            for line in client.stdout:  # the client bounds each of its waits (60 s) and exits
+                seen.append((line.strip(), loop.sim_time_s))
+                if time.monotonic() > deadline:
+                    break
+            client.wait(timeout=30)
+        finally:
+            if client.poll() is None:
+                client.kill()
+                client.wait(timeout=10)
+            stop.set()
+            watcher.join(5)
+        v = loop.vehicle
+        lines = [line for line, _ in seen]
+        assert client.returncode == 0, f"{lines}; the vehicle: {v.landed_state.name}, armed {v.armed}"
+        assert lines == ["landed 1", "disarmed 1", "landed 2", "disarmed 2", "landed 3", "disarmed 3"], lines
+        assert len(detected_s) == 3 and not v.armed, (touchdowns_s, detected_s)
+        landed_seen_s = [t for line, t in seen if line.startswith("landed")]
+        delays = []
+        for detected, landed in zip(detected_s, landed_seen_s, strict=True):
+            touchdown = max((t for t in touchdowns_s if t <= detected), default=math.nan)  # the last contact before
+            delays.append(detected - touchdown)
+            assert landed >= detected, (detected_s, landed_seen_s)  # MAVSDK relays the vehicle's detection
+        print([f"detected {d:.2f} s after touchdown" for d in delays])  # the figures (pytest -s)
+        assert all(0.0 <= d < 2.0 for d in delays), (touchdowns_s, detected_s)
 
 
 def test_mavsdk_reads_integer_parameters_and_sees_refused_sets_as_errors() -> None:
