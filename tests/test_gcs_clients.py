@@ -345,23 +345,30 @@ def test_mavsdk4_flies_three_sensor_level_sorties_each_landed_within_2_s_and_aut
             text=True,
             env=env,
         )
-        try:
-            assert client.stdout is not None
-            deadline = time.monotonic() + 300.0
-            for line in client.stdout:  # the client bounds each of its waits (60 s) and exits
+        out = client.stdout
+        assert out is not None
+
+        def read_client() -> None:  # each line stamped with the simulation time it came at
+            for line in out:
                 seen.append((line.strip(), loop.sim_time_s))
-                if time.monotonic() > deadline:
-                    break
-            client.wait(timeout=30)
+
+        reader = threading.Thread(target=read_client, daemon=True)
+        reader.start()
+        try:
+            client.wait(timeout=400)  # the client bounds each of its waits (60 s) and exits; this bounds the rest
+        except subprocess.TimeoutExpired:
+            pass
         finally:
             if client.poll() is None:
                 client.kill()
                 client.wait(timeout=10)
+            reader.join(5)
             stop.set()
             watcher.join(5)
         v = loop.vehicle
         lines = [line for line, _ in seen]
-        assert client.returncode == 0, f"{lines}; the vehicle: {v.landed_state.name}, armed {v.armed}"
+        vehicle_said = f"the vehicle: {v.landed_state.name}, armed {v.armed}"  # MAVSDK only relays it
+        assert client.returncode == 0, f"client exit {client.returncode}: {lines}; {vehicle_said}"
         assert lines == ["landed 1", "disarmed 1", "landed 2", "disarmed 2", "landed 3", "disarmed 3"], lines
         assert len(detected_s) == 3 and not v.armed, (touchdowns_s, detected_s)
         landed_seen_s = [t for line, t in seen if line.startswith("landed")]
