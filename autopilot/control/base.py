@@ -18,9 +18,9 @@ model), so that every controller reports the same signals to the log:
 
 from __future__ import annotations
 
-import math
 from typing import Any, ClassVar, NamedTuple, Protocol, runtime_checkable
 
+from autopilot.control.allocation import Allocation
 from dscquad.quadrotor import QuadrotorParams
 from dscquad.types import MotorCommand, Reference, VehicleState
 
@@ -74,7 +74,8 @@ def allocate(
     """Invert eq. 1: motor speeds (rad/s) that give U, clipped to the motor limits.
 
     The speeds are in the model's airframe's motor order (``model.airframe``, dscquad/airframe.py):
-    every controller and the simulator share this one allocation.
+    every controller and the simulator share this one allocation, :class:`autopilot.control.allocation.Allocation`
+    (computed once per model: the last model's is kept, as a controller asks for the same one every step).
 
     Returns the four speeds and whether any was clipped.  Hover (U1 = m g, no
     torque) is the same speed on all four motors, sqrt(m g / (4 k_f)):
@@ -84,25 +85,15 @@ def allocate(
     >>> [round(w, 3) for w in speeds], clipped
     ([700.357, 700.357, 700.357, 700.357], False)
     """
-    if model.airframe.is_paper:  # eq. 1 as printed, in the paper's order (the replay's bits)
-        a = u1_n / (4.0 * model.k_f_n_s2)
-        b2 = u2_n / (2.0 * model.k_f_n_s2)
-        b3 = u3_n / (2.0 * model.k_f_n_s2)
-        d = u4_nm / (4.0 * model.k_m_nm_s2)
-        sq = (a + b3 + d, a + b2 - d, a - b3 + d, a - b2 - d)
-    else:
-        sq = model.airframe.squared_speeds(model.k_f_n_s2, model.k_m_nm_s2, u1_n, u2_n, u3_n, u4_nm)
-    lo = model.omega_min_rad_s * model.omega_min_rad_s
-    hi = model.omega_max_rad_s * model.omega_max_rad_s
-    clipped = False
-    out = []
-    for v in sq:
-        if v < lo:
-            v, clipped = lo, True
-        elif v > hi:
-            v, clipped = hi, True
-        out.append(math.sqrt(v))
-    return (out[0], out[1], out[2], out[3]), clipped
+    global _LAST
+    last = _LAST
+    if last[0] is not model:
+        last = _LAST = (model, Allocation.of(model))
+    return last[1].speeds(u1_n, u2_n, u3_n, u4_nm)
+
+
+_LAST: tuple[QuadrotorParams | None, Allocation] = (None, Allocation.of(QuadrotorParams()))
+"""The model :func:`allocate` was last asked for and its allocation (one tuple: read and replaced at once)."""
 
 
 def rotor_sum(model: QuadrotorParams, speeds: tuple[float, float, float, float]) -> float:

@@ -31,15 +31,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 
-from autopilot.control.base import ControlOutput, allocate, rotor_sum
+from autopilot.control.allocation import Allocation
+from autopilot.control.base import ControlOutput, rotor_sum
 from autopilot.control.declaration import ControllerDeclaration, Role, builtin
+from dscquad.conventions import wrap_pi
 from dscquad.parameters import check, param
 from dscquad.quadrotor import QuadrotorParams
 from dscquad.types import MotorCommand, Reference, VehicleState
 
-_TWO_PI = 2.0 * math.pi
 #: Smallest thrust eq. 8 divides by: with omega_min = 0 the clamped U1 can be 0.
 _U1_FLOOR_N = 1e-3
 
@@ -101,8 +102,123 @@ def smoothed_signum(s: float, gains: AxisGains) -> float:
     return gains.eta1 * math.tanh(0.5 * gains.c * s) + gains.eta2 * s
 
 
-_Axis = tuple[float, float, float, float]
-"""One axis's gains as the step uses them: (lambda, eta_1, c / 2, eta_2)."""
+class AxisConstants(NamedTuple):
+    """One axis's gains as the cascade uses them: eq. 13 is eta_1 tanh(c S / 2) + eta_2 S."""
+
+    lam: float
+    eta1: float
+    half_c: float
+    """c / 2."""
+    eta2: float
+
+    @classmethod
+    def of(cls, a: AxisGains) -> AxisConstants:
+        return cls(a.lam, a.eta1, 0.5 * a.c, a.eta2)
+
+
+class ModelConstants(NamedTuple):
+    """The nominal model's constants of the cascade, in the order :meth:`DscController.step` unpacks them.
+
+    Each is the left-most part of an expression of the step as written before it was
+    hoisted (``-(ix - iy) / iz`` of ``-(ix - iy) / iz * p * q``), so the step computes
+    the same floating-point operations in the same order: its results are bit for bit
+    those of the expressions in full (the replay's outputs and the batch twin depend on that).
+    """
+
+    k_u1: float
+    """eq. 5 U1's m, with D3's sign."""
+    g_m_s2: float
+    ct_m: float
+    """c_t / m."""
+    u1_min: float
+    """4 k_f omega_min^2: eq. 1's limits of U1."""
+    u1_max: float
+    iz: float
+    k_pq: float
+    """-(I_x - I_y) / I_z of eq. 5's U4."""
+    cr_iz: float
+    k_eq8: float
+    """eq. 8's m, with D4's sign."""
+    nct_m: float
+    """-c_t / m."""
+    iy_arm: float
+    """I_y / l of eq. 12's U3."""
+    k_pr: float
+    """-(I_z - I_x) / I_y."""
+    k_gyro3: float
+    """I_r / I_y with D5's sign."""
+    cr_iy: float
+    ix_arm: float
+    """I_x / l of eq. 12's U2."""
+    k_qr: float
+    """-(I_y - I_z) / I_x."""
+    ir_ix: float
+    cr_ix: float
+    allocation: Allocation
+    """Eq. 1 inverted (autopilot/control/allocation.py)."""
+
+
+class DscConstants(NamedTuple):
+    """Every constant of the cascade, from the nominal model and the gains, computed once.
+
+    The one copy: :class:`DscController` and the batch twin
+    (:class:`autopilot.control.dsc_batch.DscBatchController`, which stacks one per vehicle)
+    both read it, so they cannot drift apart.
+    """
+
+    model: ModelConstants
+    z: AxisConstants
+    yaw: AxisConstants
+    x: AxisConstants
+    y: AxisConstants
+    pitch: AxisConstants
+    roll: AxisConstants
+    max_tilt_rad: float
+    tau_theta_s: float
+    tau_phi_s: float
+
+    @classmethod
+    def of(cls, m: QuadrotorParams, g: DscGains, printed_signs: frozenset[str] = frozenset()) -> DscConstants:
+        """The constants for model ``m`` and gains ``g``; ``printed_signs`` as :class:`DscController` takes it."""
+        sign_u1 = -1.0 if "D3" in printed_signs else 1.0
+        sign_eq8 = -1.0 if "D4" in printed_signs else 1.0
+        sign_gyro_u3 = 1.0 if "D5" in printed_signs else -1.0
+        mass, ix, iy, iz = m.mass_kg, m.ixx_kg_m2, m.iyy_kg_m2, m.izz_kg_m2
+        ct, cr, arm, ir = m.c_t_n_s_m, m.c_r_nm_s2, m.arm_m, m.rotor_inertia_kg_m2
+        model = ModelConstants(
+            sign_u1 * mass,
+            m.g_m_s2,
+            ct / mass,
+            4.0 * m.k_f_n_s2 * m.omega_min_rad_s**2,
+            4.0 * m.k_f_n_s2 * m.omega_max_rad_s**2,
+            iz,
+            -(ix - iy) / iz,
+            cr / iz,
+            sign_eq8 * mass,
+            -ct / mass,
+            iy / arm,
+            -(iz - ix) / iy,
+            sign_gyro_u3 * ir / iy,
+            cr / iy,
+            ix / arm,
+            -(iy - iz) / ix,
+            ir / ix,
+            cr / ix,
+            Allocation.of(m),
+        )
+        ax = AxisConstants.of
+        return cls(
+            model,
+            ax(g.z),
+            ax(g.yaw),
+            ax(g.x),
+            ax(g.y),
+            ax(g.pitch),
+            ax(g.roll),
+            g.max_tilt_rad,
+            g.tau_theta_s,
+            g.tau_phi_s,
+        )
 
 
 #: The paper's cascade: the controller the claims are about, the one with a batch twin (dsc_batch.py);
@@ -138,9 +254,7 @@ class DscController:
         unknown = set(printed_signs) - set(self.DEPARTURES)
         if unknown:
             raise ValueError(f"printed_signs: unknown {sorted(unknown)}; expected some of {self.DEPARTURES}")
-        self._sign_u1 = -1.0 if "D3" in printed_signs else 1.0
-        self._sign_eq8 = -1.0 if "D4" in printed_signs else 1.0
-        self._sign_gyro_u3 = 1.0 if "D5" in printed_signs else -1.0
+        self._signs = frozenset(printed_signs)
         self.model = model
         self.gains = gains
         self._prepare()
@@ -167,48 +281,9 @@ class DscController:
         self._prepare()
 
     def _prepare(self) -> None:
-        """The step's constants, computed once per model and gains.
-
-        Each is the left-most part of an expression of :meth:`step` as written
-        before it was hoisted (``-(ix - iy) / iz`` of ``-(ix - iy) / iz * p * q``),
-        so the step computes the same floating-point operations in the same
-        order: its results are bit for bit those of the expressions in full
-        (the replay's outputs and the batch twin depend on that).
-        """
-        m, g = self.model, self.gains
-        self._airframe_alloc = not m.airframe.is_paper
-        mass, ix, iy, iz = m.mass_kg, m.ixx_kg_m2, m.iyy_kg_m2, m.izz_kg_m2
-        ct, cr, arm, ir = m.c_t_n_s_m, m.c_r_nm_s2, m.arm_m, m.rotor_inertia_kg_m2
-        self._model_consts = (
-            self._sign_u1 * mass,  # eq. 5 U1's m (D3's sign)
-            m.g_m_s2,
-            ct / mass,
-            4.0 * m.k_f_n_s2 * m.omega_min_rad_s**2,  # eq. 1 limits of U1
-            4.0 * m.k_f_n_s2 * m.omega_max_rad_s**2,
-            iz,
-            -(ix - iy) / iz,  # eq. 5 U4
-            cr / iz,
-            self._sign_eq8 * mass,  # eq. 8 (D4's sign)
-            -ct / mass,
-            iy / arm,  # eq. 12 U3
-            -(iz - ix) / iy,
-            self._sign_gyro_u3 * ir / iy,
-            cr / iy,
-            ix / arm,  # eq. 12 U2
-            -(iy - iz) / ix,
-            ir / ix,
-            cr / ix,
-            4.0 * m.k_f_n_s2,  # eq. 1 inverted (allocate)
-            2.0 * m.k_f_n_s2,
-            4.0 * m.k_m_nm_s2,
-            m.omega_min_rad_s * m.omega_min_rad_s,
-            m.omega_max_rad_s * m.omega_max_rad_s,
-        )
-        z, yaw, x, y, pitch, roll = (
-            (a.lam, a.eta1, 0.5 * a.c, a.eta2) for a in (g.z, g.yaw, g.x, g.y, g.pitch, g.roll)
-        )
-        self._axis_consts: tuple[_Axis, _Axis, _Axis, _Axis, _Axis, _Axis] = (z, yaw, x, y, pitch, roll)
-        self._filter_consts = (g.max_tilt_rad, g.tau_theta_s, g.tau_phi_s)
+        """The step's constants, computed once per model and gains (:class:`DscConstants`, shared with the batch)."""
+        self._airframe_alloc = not self.model.airframe.is_paper
+        self._consts = DscConstants.of(self.model, self.gains, self._signs)
 
     def _alphas(self, dt: float) -> tuple[float, float]:
         cached_dt, a_th, a_ph = self._alpha_cache
@@ -219,14 +294,17 @@ class DscController:
         return a_th, a_ph
 
     def step(self, state: VehicleState, ref: Reference) -> ControlOutput:
+        mc, gz, gy, gx_, gy_, gp, gr, lim, tau_th, tau_ph = self._consts
         (
             k_u1, g_m_s2, ct_m, u1_min, u1_max, iz, k_pq, cr_iz, k_eq8, nct_m, iy_arm, k_pr, k_gyro3, cr_iy,
-            ix_arm, k_qr, ir_ix, cr_ix, kf4, kf2, km4, sq_lo, sq_hi,
-        ) = self._model_consts  # fmt: skip
-        gz, gy, gx_, gy_, gp, gr = self._axis_consts
-        lim, tau_th, tau_ph = self._filter_consts
+            ix_arm, k_qr, ir_ix, cr_ix, alloc,
+        ) = mc  # fmt: skip
         tanh = math.tanh
         (_, n, e, d, phi, th, psi, vn, ve, vd, p, q, r) = state
+        # The reference's first twelve fields in one unpack (twelve attribute reads cost 4 % of the step).
+        (n_ref, e_ref, d_ref, yaw_ref, vn_ref, ve_ref, vd_ref, yaw_rate_ref, an_ref, ae_ref, ad_ref, yaw_acc_ref) = ref[
+            :12
+        ]
 
         # Euler rates from body rates, Theta_dot = R_v^-1 omega (eq. 2 / eq. 17).
         sf, cf = math.sin(phi), math.cos(phi)
@@ -237,22 +315,18 @@ class DscController:
         psi_dot = b / cth
 
         # Tracking errors and their rates (Section IV).
-        ez, ez_dot = d - ref.down_m, vd - ref.v_down_m_s
-        ex, ex_dot = n - ref.north_m, vn - ref.v_north_m_s
-        ey, ey_dot = e - ref.east_m, ve - ref.v_east_m_s
-        epsi = (psi - ref.yaw_rad + math.pi) % _TWO_PI - math.pi  # the short way round the +-180 deg seam
-        epsi_dot = psi_dot - ref.yaw_rate_rad_s
+        ez, ez_dot = d - d_ref, vd - vd_ref
+        ex, ex_dot = n - n_ref, vn - vn_ref
+        ey, ey_dot = e - e_ref, ve - ve_ref
+        epsi = wrap_pi(psi - yaw_ref)  # the short way round the +-180 deg seam
+        epsi_dot = psi_dot - yaw_rate_ref
 
         # The gains of each axis are (lambda, eta1, c / 2, eta2): eq. 13 is eta1 tanh(c S / 2) + eta2 S
         # (smoothed_signum, written out here: a call per axis is a tenth of this step).
         # Altitude, eq. 5 with the sign of D3: U1 = m/(c phi c theta)[g - c_t V_Z/m - Zdd_d + lam e_Z' + eta sgn S_Z].
         lam, eta1, half_c, eta2 = gz
         s_z = ez_dot + lam * ez  # eq. 3
-        u1 = (
-            k_u1
-            / (cf * cth)
-            * (g_m_s2 - ct_m * vd - ref.a_down_m_s2 + lam * ez_dot + (eta1 * tanh(half_c * s_z) + eta2 * s_z))
-        )
+        u1 = k_u1 / (cf * cth) * (g_m_s2 - ct_m * vd - ad_ref + lam * ez_dot + (eta1 * tanh(half_c * s_z) + eta2 * s_z))
         u1 = min(max(u1, u1_min), u1_max)
 
         # Yaw, eq. 5 as printed, with rotational drag as omega|omega| (D2).
@@ -261,7 +335,7 @@ class DscController:
         u4 = iz * (
             k_pq * p * q
             + cr_iz * r * abs(r)
-            + ref.yaw_accel_rad_s2
+            + yaw_acc_ref
             - lam * epsi_dot
             - (eta1 * tanh(half_c * s_psi) + eta2 * s_psi)
         )
@@ -270,10 +344,10 @@ class DscController:
         lam, eta1, half_c, eta2 = gx_
         s_x = ex_dot + lam * ex  # eq. 3
         k = k_eq8 / (u1 if u1 > _U1_FLOOR_N else _U1_FLOOR_N)  # omega_min may be 0
-        ax = k * (nct_m * vn - ref.a_north_m_s2 + lam * ex_dot + (eta1 * tanh(half_c * s_x) + eta2 * s_x))
+        ax = k * (nct_m * vn - an_ref + lam * ex_dot + (eta1 * tanh(half_c * s_x) + eta2 * s_x))
         lam, eta1, half_c, eta2 = gy_
         s_y = ey_dot + lam * ey
-        ay = k * (nct_m * ve - ref.a_east_m_s2 + lam * ey_dot + (eta1 * tanh(half_c * s_y) + eta2 * s_y))
+        ay = k * (nct_m * ve - ae_ref + lam * ey_dot + (eta1 * tanh(half_c * s_y) + eta2 * s_y))
         sp, cp = math.sin(psi), math.cos(psi)
         theta_bar = cp * ax + sp * ay  # R(psi) = [[c psi, s psi], [s psi, -c psi]] (eq. 8)
         phi_bar = sp * ax - cp * ay
@@ -318,40 +392,11 @@ class DscController:
             - (eta1 * tanh(half_c * s_ph) + eta2 * s_ph)
         )
 
-        if self._airframe_alloc:  # not the paper's "+": the airframe's allocation (dscquad/airframe.py)
-            speeds, clipped = allocate(self.model, u1, u2, u3, u4)
-            self._rotor_sum_rad_s = rotor_sum(self.model, speeds)
-            return ControlOutput(
-                MotorCommand(t_us, *speeds), u1, u2, u3, u4, theta_bar, phi_bar, theta_d, phi_d, clipped
-            )
-        # Eq. 1 inverted and clipped to the motor limits (allocate, written out with its constants).
-        a = u1 / kf4
-        b2 = u2 / kf2
-        b3 = u3 / kf2
-        dd = u4 / km4
-        clipped = False
-        v1, v2, v3, v4 = a + b3 + dd, a + b2 - dd, a - b3 + dd, a - b2 - dd
-        if not (sq_lo <= v1 <= sq_hi and sq_lo <= v2 <= sq_hi and sq_lo <= v3 <= sq_hi and sq_lo <= v4 <= sq_hi):
-            (v1, v2, v3, v4), clipped = _clip4((v1, v2, v3, v4), sq_lo, sq_hi)
-        sqrt = math.sqrt
-        w1, w2, w3, w4 = sqrt(v1), sqrt(v2), sqrt(v3), sqrt(v4)
-        self._rotor_sum_rad_s = -w1 + w2 - w3 + w4
-
+        # Eq. 1 inverted and clipped to the motor limits: the one allocation (autopilot/control/allocation.py).
+        speeds, clipped = alloc.speeds(u1, u2, u3, u4)
+        w1, w2, w3, w4 = speeds
+        # Omega of eq. 2's gyro term: the paper's -w1 + w2 - w3 + w4, another airframe's from its rotors.
+        self._rotor_sum_rad_s = rotor_sum(self.model, speeds) if self._airframe_alloc else -w1 + w2 - w3 + w4
         return ControlOutput(
             MotorCommand(t_us, w1, w2, w3, w4), u1, u2, u3, u4, theta_bar, phi_bar, theta_d, phi_d, clipped
         )
-
-
-def _clip4(
-    vs: tuple[float, float, float, float], lo: float, hi: float
-) -> tuple[tuple[float, float, float, float], bool]:
-    """As :func:`autopilot.control.base.allocate` clips the squared speeds: to [lo, hi], and whether any was."""
-    out = []
-    clipped = False
-    for v in vs:
-        if v < lo:
-            v, clipped = lo, True
-        elif v > hi:
-            v, clipped = hi, True
-        out.append(v)
-    return (out[0], out[1], out[2], out[3]), clipped

@@ -27,7 +27,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from autopilot.control.dsc import _U1_FLOOR_N, DscGains
+from autopilot.control.allocation import Allocation
+from autopilot.control.dsc import _U1_FLOOR_N, DscConstants, DscGains
 from dscquad import vecmath
 from dscquad.quadrotor import QuadrotorParams
 from dscquad.types import Reference
@@ -52,14 +53,11 @@ class BatchControlOutput(NamedTuple):
     """By vehicle index: what the scalar controller would have raised (the row is then not meaningful)."""
 
 
-def _col(values: Sequence[float]) -> np.ndarray:
-    return np.array(values, dtype=float)
-
-
-def _gain(gains: Sequence[DscGains], axes: Sequence[str], key: str) -> np.ndarray:
-    """(len(axes), N): gain ``key`` of each axis; one row per axis."""
-    rows = [[getattr(getattr(g, a), key) for g in gains] for a in axes]
-    return np.array(rows, dtype=float)
+def _axes(consts: Sequence[DscConstants], axes: Sequence[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(lam, eta1, half_c, eta2), each (len(axes), N): one row per axis of the vehicles' constants."""
+    per_axis = [[getattr(c, a) for c in consts] for a in axes]
+    lam, eta1, half_c, eta2 = (np.array([[ac[k] for ac in row] for row in per_axis], dtype=float) for k in range(4))
+    return lam, eta1, half_c, eta2
 
 
 class DscBatchController:
@@ -82,48 +80,38 @@ class DscBatchController:
         self.reset()
 
     def _unpack(self) -> None:
-        """Per-vehicle constants, with the scalar controller's expressions (so the same bits)."""
-        m, g = self.models, self.gains
-        self.n = len(m)
-        self.mass = _col([v.mass_kg for v in m])
-        self.g_m_s2 = _col([v.g_m_s2 for v in m])
-        self.ct_m = _col([v.c_t_n_s_m / v.mass_kg for v in m])  # ct / mass
-        self.neg_ct_m = _col([-v.c_t_n_s_m / v.mass_kg for v in m])  # -ct / mass
-        self.iz = _col([v.izz_kg_m2 for v in m])
-        self.yaw_pq = _col([-(v.ixx_kg_m2 - v.iyy_kg_m2) / v.izz_kg_m2 for v in m])  # -(ix - iy) / iz
-        self.yaw_drag = _col([v.c_r_nm_s2 / v.izz_kg_m2 for v in m])  # cr / iz
-        self.u1_lo = _col([4.0 * v.k_f_n_s2 * v.omega_min_rad_s**2 for v in m])
-        self.u1_hi = _col([4.0 * v.k_f_n_s2 * v.omega_max_rad_s**2 for v in m])
+        """Per-vehicle constants: each vehicle's :class:`DscConstants` (the scalar controller's), stacked."""
+        consts = [DscConstants.of(m, g) for m, g in zip(self.models, self.gains)]
+        self.n = len(consts)
+        mc = [c.model for c in consts]
+
+        def col(name: str) -> np.ndarray:
+            return np.array([getattr(c, name) for c in mc], dtype=float)
+
+        def rows(*names: str) -> np.ndarray:
+            return np.array([[getattr(c, name) for c in mc] for name in names], dtype=float)
+
+        self.k_u1 = col("k_u1")
+        self.k_eq8 = col("k_eq8")
+        self.g_m_s2 = col("g_m_s2")
+        self.ct_m = col("ct_m")
+        self.neg_ct_m = col("nct_m")
+        self.iz = col("iz")
+        self.yaw_pq = col("k_pq")
+        self.yaw_drag = col("cr_iz")
+        self.u1_lo = col("u1_min")
+        self.u1_hi = col("u1_max")
         # Attitude (eq. 12), rows (roll -> U2, pitch -> U3).
-        self.att_scale = np.array([[v.ixx_kg_m2 / v.arm_m for v in m], [v.iyy_kg_m2 / v.arm_m for v in m]])
-        self.att_euler = np.array(
-            [
-                [-(v.iyy_kg_m2 - v.izz_kg_m2) / v.ixx_kg_m2 for v in m],
-                [-(v.izz_kg_m2 - v.ixx_kg_m2) / v.iyy_kg_m2 for v in m],
-            ]
-        )
-        # D5: +I_r/I_x in U2, -I_r/I_y in U3 (the scalar's sign * ir / iy with sign = -1.0).
-        self.att_gyro = np.array(
-            [[v.rotor_inertia_kg_m2 / v.ixx_kg_m2 for v in m], [-1.0 * v.rotor_inertia_kg_m2 / v.iyy_kg_m2 for v in m]]
-        )
-        self.att_drag = np.array([[v.c_r_nm_s2 / v.ixx_kg_m2 for v in m], [v.c_r_nm_s2 / v.iyy_kg_m2 for v in m]])
-        # Allocation (autopilot.control.base.allocate).
-        self.kf4 = _col([4.0 * v.k_f_n_s2 for v in m])
-        self.kf2 = _col([2.0 * v.k_f_n_s2 for v in m])
-        self.km4 = _col([4.0 * v.k_m_nm_s2 for v in m])
-        self.sq_lo = _col([v.omega_min_rad_s * v.omega_min_rad_s for v in m])
-        self.sq_hi = _col([v.omega_max_rad_s * v.omega_max_rad_s for v in m])
+        self.att_scale = rows("ix_arm", "iy_arm")
+        self.att_euler = rows("k_qr", "k_pr")
+        self.att_gyro = rows("ir_ix", "k_gyro3")  # D5: +I_r/I_x in U2, -I_r/I_y in U3
+        self.att_drag = rows("cr_ix", "cr_iy")
+        self.allocation = Allocation.stack([c.allocation for c in mc])
         # Gains: group A rows (x, y, z, yaw), group B rows (roll, pitch).
-        self.lam_a = _gain(g, self._AXES_A, "lam")
-        self.half_c_a = 0.5 * _gain(g, self._AXES_A, "c")
-        self.eta1_a = _gain(g, self._AXES_A, "eta1")
-        self.eta2_a = _gain(g, self._AXES_A, "eta2")
-        self.lam_b = _gain(g, self._AXES_B, "lam")
-        self.half_c_b = 0.5 * _gain(g, self._AXES_B, "c")
-        self.eta1_b = _gain(g, self._AXES_B, "eta1")
-        self.eta2_b = _gain(g, self._AXES_B, "eta2")
-        self.tau = np.array([[v.tau_phi_s for v in g], [v.tau_theta_s for v in g]])
-        self.tilt_lim = _col([v.max_tilt_rad for v in g])
+        self.lam_a, self.eta1_a, self.half_c_a, self.eta2_a = _axes(consts, self._AXES_A)
+        self.lam_b, self.eta1_b, self.half_c_b, self.eta2_b = _axes(consts, self._AXES_B)
+        self.tau = np.array([[c.tau_phi_s for c in consts], [c.tau_theta_s for c in consts]])
+        self.tilt_lim = np.array([c.max_tilt_rad for c in consts], dtype=float)
         self.neg_tilt_lim = -self.tilt_lim
         self._alpha_dt = -1.0
         self._alpha = np.zeros((2, self.n))
@@ -208,7 +196,7 @@ class DscBatchController:
         bracket += lam[2] * e_dot[2]
         bracket += sgn_a[2]
         np.multiply(cf, cth, out=u1)
-        np.divide(self.mass, u1, out=u1)
+        np.divide(self.k_u1, u1, out=u1)
         u1 *= bracket
         np.maximum(u1, self.u1_lo, out=u1)  # eq. 1 limits
         np.minimum(u1, self.u1_hi, out=u1)
@@ -226,7 +214,7 @@ class DscBatchController:
         u4 *= self.iz
 
         # Horizontal synthetic controls, eq. 8 with the sign of D4, rows (x, y).
-        k = self.mass / np.where(u1 > _U1_FLOOR_N, u1, _U1_FLOOR_N)  # omega_min may be 0
+        k = self.k_eq8 / np.where(u1 > _U1_FLOOR_N, u1, _U1_FLOOR_N)  # omega_min may be 0
         a_xy = self.neg_ct_m * x[6:8]
         a_xy -= np.array([[ref.a_north_m_s2], [ref.a_east_m_s2]])
         a_xy += lam[0:2] * e_dot[0:2]
@@ -279,31 +267,13 @@ class DscBatchController:
         u23 -= sgn_b
         u23 *= self.att_scale
 
-        speeds, clipped = self._allocate(u)
+        speeds, clipped = self.allocation.speeds_batch(u)  # eq. 1 inverted: the one allocation
         w1, w2, w3, w4 = speeds
         rotor = w2 - w1  # -w1 + w2 - w3 + w4
         rotor -= w3
         rotor += w4
         self._rotor_sum = rotor
         return BatchControlOutput(speeds, u, tilt_bar, tilt_d, clipped, faults)
-
-    def _allocate(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """autopilot.control.base.allocate for every vehicle: invert eq. 1, clip to the motor limits."""
-        a = u[0] / self.kf4
-        b = u[1:3] / self.kf2  # (b2, b3)
-        d = u[3] / self.km4
-        a_plus = a + b
-        a_minus = a - b
-        sq = np.empty((4, self.n))
-        np.add(a_plus[1], d, out=sq[0])  # a + b3 + d
-        np.subtract(a_plus[0], d, out=sq[1])  # a + b2 - d
-        np.add(a_minus[1], d, out=sq[2])  # a - b3 + d
-        np.subtract(a_minus[0], d, out=sq[3])  # a - b2 - d
-        lo, hi = self.sq_lo, self.sq_hi
-        clipped = np.asarray(((sq < lo) | (sq > hi)).any(axis=0))
-        np.maximum(sq, lo, out=sq)
-        np.minimum(sq, hi, out=sq)
-        return np.sqrt(sq, out=sq), clipped
 
     def keep(self, mask: np.ndarray) -> None:
         """Go on with the vehicles where ``mask`` (N,) is True only (indices renumber in order)."""
