@@ -30,8 +30,8 @@ path gives; the others go on.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -41,6 +41,7 @@ from autopilot.references import HoldReference, PaperTrajectory
 from autopilot.waypoint_reference import WaypointTrajectory
 from dscquad.types import Reference, RunOutcome
 from missions.metrics import SETTLE_BAND_M, WINDOW_START_S
+from missions.scenario import Scenario
 from missions.sweep.rows import RunResult, failed_row, make_row, make_trace
 from missions.sweep.spec import RunTask
 from sitl.batch import BatchMotorInputs, BatchSimulator
@@ -53,15 +54,53 @@ MAX_BATCH = 2048
 PURE_REFERENCES = (PaperTrajectory, HoldReference, WaypointTrajectory)
 
 
-def batch_key(task: RunTask) -> tuple[Any, ...] | None:
-    """What runs must share to fly in one batch; None if this run cannot fly in a batch."""
+#: Scenario fields the batch twin flies at any value: the step, the duration and the start time ([scenario],
+#: ``initial``), the reference (checked pure below), the nominal model and its uncertainty (the plant), the DSC
+#: gains, the wind and the state-level noise.  ``source`` and ``raw`` are where it came from, not what it flies.
+MODELLED_FIELDS = frozenset(
+    {"run", "reference_kind", "reference", "initial", "plant_uncertainty", "nominal", "gains", "wind", "noise"}
+    | {"source", "raw"}
+)
+
+
+def _not_modelled(sc: Scenario) -> list[str]:
+    """The fields whose value the twin does not fly, by name (empty: it flies this scenario as the scalar path)."""
+    return [f"{name} ({why})" for name, (flies, why) in NOT_MODELLED.items() if not flies(sc)]
+
+
+#: Scenario fields the batch twin models only at one value, with the test of that value and why: any other
+#: value flies on the scalar path (a field the twin does not model must not silently fly the ideal plant).
+NOT_MODELLED: dict[str, tuple[Callable[[Scenario], bool], str]] = {
+    "controller": (lambda sc: sc.controller.is_dsc, "the batch twin is the DSC cascade's"),
+    "sensors": (lambda sc: not sc.sensors.hil, "the twin flies on the 12 states, not at sensor level"),
+    "estimator": (lambda sc: not sc.sensors.hil, "only flown at sensor level"),
+    "actuators": (lambda sc: sc.actuators.ideal, "the twin's motors are the paper's ideal ones"),
+    "disturbance": (lambda sc: not sc.disturbance.active, "no turbulence, payload step or weak motor in the twin"),
+    "battery": (lambda sc: not sc.battery.enabled, "the twin draws no battery"),
+}
+
+#: Scenario fields declared neither way: a new field lands here and every run flies on the scalar path, naming it,
+#: until it is declared (tests/test_batch.py fails meanwhile).
+UNDECLARED_FIELDS = frozenset(f.name for f in fields(Scenario)) - MODELLED_FIELDS - NOT_MODELLED.keys()
+
+
+def batch_refusal(task: RunTask) -> str | None:
+    """Why this run cannot fly in a batch, naming the scenario fields (None: it can)."""
     sc = task.scenario
-    if not sc.controller.is_dsc or not isinstance(sc.reference, PURE_REFERENCES):
-        return None  # the batch twin is the DSC cascade's; any other controller flies on the scalar path
-    if sc.sensors.hil or not sc.actuators.ideal or sc.disturbance.active:
-        return None  # the batch twin flies on the 12 states with the paper's ideal motors, undisturbed
+    why = [f"{name} (not declared to the batch twin)" for name in sorted(UNDECLARED_FIELDS)]
+    why += _not_modelled(sc)
+    if not isinstance(sc.reference, PURE_REFERENCES):
+        why.append(f"reference ({type(sc.reference).__name__} is not known to be a pure function of time)")
     if not sc.nominal.airframe.is_paper:
-        return None  # the batch twin's eq. 1 is the paper's "+" (dscquad/airframe.py); others fly scalar
+        why.append("nominal.airframe (the twin's eq. 1 is the paper's '+', dscquad/airframe.py)")
+    return "the batch twin does not model: " + "; ".join(why) if why else None
+
+
+def batch_key(task: RunTask) -> tuple[Any, ...] | None:
+    """What runs must share to fly in one batch; None if this run cannot fly in a batch (:func:`batch_refusal`)."""
+    if batch_refusal(task) is not None:
+        return None
+    sc = task.scenario
     return (sc.run.dt_s, sc.steps, sc.initial.to_state().time_us, task.trace_every)
 
 
@@ -312,4 +351,15 @@ def _add(
     metrics.add(k, x_prev, ref, tilt_d, tilt_bar, clipped)
 
 
-__all__ = ["MAX_BATCH", "PURE_REFERENCES", "Group", "batch_key", "group_tasks", "run_batch"]
+__all__ = [
+    "MAX_BATCH",
+    "MODELLED_FIELDS",
+    "NOT_MODELLED",
+    "PURE_REFERENCES",
+    "UNDECLARED_FIELDS",
+    "Group",
+    "batch_key",
+    "batch_refusal",
+    "group_tasks",
+    "run_batch",
+]
