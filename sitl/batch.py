@@ -44,7 +44,7 @@ import numpy as np
 from dscquad import vecmath
 from dscquad.quadrotor import QuadrotorParams
 from dscquad.types import MotorCommand, VehicleState
-from sitl.model import ModelDiverged, QuadrotorModel
+from sitl.model import ModelDiverged, PlantConstants, QuadrotorModel
 from sitl.sensors import NoiseParams
 from sitl.simulator import Simulator
 from sitl.wind import WindParams
@@ -68,10 +68,6 @@ class BatchMotorInputs(NamedTuple):
     """(N,): Omega = -w1 + w2 - w3 + w4."""
     clipped: np.ndarray
     """(N,) bool: a commanded speed was outside [omega_min, omega_max]."""
-
-
-def _col(values: Sequence[float]) -> np.ndarray:
-    return np.array(values, dtype=float)
 
 
 class BatchSimulator:
@@ -113,34 +109,34 @@ class BatchSimulator:
         self._trig = np.empty((6, n))
         self.clipped_steps = np.zeros(n, dtype=np.int64)
 
-        # Plant constants, as QuadrotorModel unpacks them (same expressions, so the same bits).
-        p = plants
-        self.ct_m = _col([q.c_t_n_s_m / q.mass_kg for q in p])
+        # Plant constants: each vehicle's PlantConstants (QuadrotorModel's own), stacked.
+        consts = [PlantConstants.of(q) for q in plants]
+
+        def col(name: str) -> np.ndarray:
+            return np.array([getattr(c, name) for c in consts], dtype=float)
+
+        self.ct_m = col("ct_m")
         self.neg_ct_m = -self.ct_m
-        self.inv_m = _col([1.0 / q.mass_kg for q in p])
-        self.g = _col([q.g_m_s2 for q in p])
-        self.inertia = np.array([[q.ixx_kg_m2 for q in p], [q.iyy_kg_m2 for q in p], [q.izz_kg_m2 for q in p]])
-        # Euler's term, rows (iy - iz, iz - ix, ix - iy).
+        self.inv_m = col("inv_m")
+        self.g = col("g_m_s2")
+        self.inertia = np.array([col("ix"), col("iy"), col("iz")])
+        # Euler's term, rows (iy - iz, iz - ix, ix - iy), as QuadrotorModel._derivative takes the differences.
         self.euler = np.array(
-            [
-                [q.iyy_kg_m2 - q.izz_kg_m2 for q in p],
-                [q.izz_kg_m2 - q.ixx_kg_m2 for q in p],
-                [q.ixx_kg_m2 - q.iyy_kg_m2 for q in p],
-            ]
+            [[c.iy - c.iz for c in consts], [c.iz - c.ix for c in consts], [c.ix - c.iy for c in consts]]
         )
-        self.cr = _col([q.c_r_nm_s2 for q in p])
-        self.arm = _col([q.arm_m for q in p])
-        self.rotor_inertia = _col([q.rotor_inertia_kg_m2 for q in p])
-        self.kf = _col([q.k_f_n_s2 for q in p])
-        self.km = _col([q.k_m_nm_s2 for q in p])
-        self.omega_lo = _col([q.omega_min_rad_s for q in p])
-        self.omega_hi = _col([q.omega_max_rad_s for q in p])
+        self.cr = col("cr")
+        self.arm = col("arm")
+        self.rotor_inertia = col("rotor_inertia")
+        self.kf = np.array([q.k_f_n_s2 for q in plants], dtype=float)
+        self.km = np.array([q.k_m_nm_s2 for q in plants], dtype=float)
+        self.omega_lo = np.array([q.omega_min_rad_s for q in plants], dtype=float)
+        self.omega_hi = np.array([q.omega_max_rad_s for q in plants], dtype=float)
 
         # Wind (sitl.wind.WindParams.at, per vehicle).
         self.wind_code = np.array([_WIND_CODE[w.kind] for w in winds])
         self.wind_ned = np.array([[w.north_m_s, w.east_m_s, w.down_m_s] for w in winds], dtype=float).T.copy()
-        self.wind_onset = _col([w.onset_s for w in winds])
-        self.wind_gust = _col([w.gust_duration_s for w in winds])
+        self.wind_onset = np.array([w.onset_s for w in winds], dtype=float)
+        self.wind_gust = np.array([w.gust_duration_s for w in winds], dtype=float)
         self._init_wind_masks()
 
         # Noise: one Generator per noisy vehicle, seeded as sitl.sensors.Sensors seeds it.  A block is drawn
@@ -340,7 +336,8 @@ class BatchSimulator:
         k2 += k1
         k2 += k4
         k2 *= dt / 6.0
-        return np.add(x, k2, out=out)
+        new: np.ndarray = np.add(x, k2, out=out)
+        return new
 
     def advance(self, speeds: np.ndarray) -> tuple[BatchMotorInputs, dict[int, Exception]]:
         """Hold the (4, N) commanded speeds and the wind at the step start over one dt.

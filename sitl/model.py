@@ -49,6 +49,40 @@ class MotorInputs(NamedTuple):
     """True if any commanded speed was outside [omega_min, omega_max]."""
 
 
+class PlantConstants(NamedTuple):
+    """The plant's constants of eq. 1-2 as the RK4 stages use them, computed once per plant.
+
+    The one copy: :class:`QuadrotorModel` unpacks its own, and the batch twin
+    (:class:`sitl.batch.BatchSimulator`) stacks one per vehicle, so the two cannot drift.
+    """
+
+    ct_m: float
+    """c_t / m."""
+    inv_m: float
+    """1 / m."""
+    g_m_s2: float
+    ix: float
+    iy: float
+    iz: float
+    cr: float
+    arm: float
+    rotor_inertia: float
+
+    @classmethod
+    def of(cls, p: QuadrotorParams) -> PlantConstants:
+        return cls(
+            p.c_t_n_s_m / p.mass_kg,
+            1.0 / p.mass_kg,
+            p.g_m_s2,
+            p.ixx_kg_m2,
+            p.iyy_kg_m2,
+            p.izz_kg_m2,
+            p.c_r_nm_s2,
+            p.arm_m,
+            p.rotor_inertia_kg_m2,
+        )
+
+
 class ModelDiverged(RuntimeError):
     """The state became non-finite or left the sane envelope."""
 
@@ -173,18 +207,9 @@ class QuadrotorModel:
     def set_params(self, params: QuadrotorParams) -> None:
         """The plant from the next step on (a payload step changes its mass and inertia mid-flight)."""
         self.params = p = params
-        # Constants for the hot loop, unpacked once.
-        self._c = (
-            p.c_t_n_s_m / p.mass_kg,
-            1.0 / p.mass_kg,
-            p.g_m_s2,
-            p.ixx_kg_m2,
-            p.iyy_kg_m2,
-            p.izz_kg_m2,
-            p.c_r_nm_s2,
-            p.arm_m,
-            p.rotor_inertia_kg_m2,
-        )
+        # The hot loop's constants, unpacked once (the batch twin stacks the same), as a plain tuple: CPython
+        # unpacks an exact tuple on its fast path, a NamedTuple on the generic one (4 unpacks per step).
+        self._c: tuple[float, ...] = tuple(PlantConstants.of(p))
 
     @property
     def state(self) -> VehicleState:

@@ -187,7 +187,10 @@ def test_both_cascades_read_one_constants_object() -> None:
     models, gains = [_model(rng) for _ in range(3)], [_gains(rng) for _ in range(3)]
     batch = DscBatchController(models, gains)
     consts = [DscConstants.of(m, g) for m, g in zip(models, gains)]
-    assert all(DscController(m, g)._consts[1:] == c[1:] for m, g, c in zip(models, gains, consts))
+    for m, g, c in zip(models, gains, consts):
+        own = DscController(m, g).constants
+        assert own[1:] == c[1:] and own.model[:-1] == c.model[:-1]
+        assert own.model.allocation[:-1] == c.model.allocation[:-1]  # the last field is its scalar law (a closure)
     assert batch.k_u1.tolist() == [c.model.k_u1 for c in consts]
     assert batch.att_gyro[1].tolist() == [c.model.k_gyro3 for c in consts]
     assert batch.half_c_b[0].tolist() == [c.roll.half_c for c in consts]

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import ClassVar, NamedTuple
+from typing import ClassVar, NamedTuple, cast
 
 from autopilot.control.allocation import Allocation
 from autopilot.control.base import ControlOutput, rotor_sum
@@ -221,6 +221,17 @@ class DscConstants(NamedTuple):
         )
 
 
+_Axis = tuple[float, float, float, float]
+_StepConsts = tuple[
+    tuple[
+        float, float, float, float, float, float, float, float, float, float, float, float, float, float, float,
+        float, float, float, Allocation,
+    ],
+    _Axis, _Axis, _Axis, _Axis, _Axis, _Axis, float, float, float,
+]  # fmt: skip
+""":class:`DscConstants` as plain tuples, as :meth:`DscController.step` unpacks it."""
+
+
 #: The paper's cascade: the controller the claims are about, the one with a batch twin (dsc_batch.py);
 #: its sweep paths are the scenario's ``[gains]`` (``gains.x.lam``, missions/sweep/paths.py).
 @builtin(
@@ -283,7 +294,10 @@ class DscController:
     def _prepare(self) -> None:
         """The step's constants, computed once per model and gains (:class:`DscConstants`, shared with the batch)."""
         self._airframe_alloc = not self.model.airframe.is_paper
-        self._consts = DscConstants.of(self.model, self.gains, self._signs)
+        self.constants = c = DscConstants.of(self.model, self.gains, self._signs)
+        """The cascade's constants (the batch twin builds the same per vehicle)."""
+        # The same values as plain tuples for the step: CPython unpacks an exact tuple on its fast path.
+        self._step_consts = cast(_StepConsts, (tuple(c.model), *(tuple(a) for a in c[1:7]), *c[7:]))
 
     def _alphas(self, dt: float) -> tuple[float, float]:
         cached_dt, a_th, a_ph = self._alpha_cache
@@ -294,7 +308,7 @@ class DscController:
         return a_th, a_ph
 
     def step(self, state: VehicleState, ref: Reference) -> ControlOutput:
-        mc, gz, gy, gx_, gy_, gp, gr, lim, tau_th, tau_ph = self._consts
+        mc, gz, gy, gx_, gy_, gp, gr, lim, tau_th, tau_ph = self._step_consts
         (
             k_u1, g_m_s2, ct_m, u1_min, u1_max, iz, k_pq, cr_iz, k_eq8, nct_m, iy_arm, k_pr, k_gyro3, cr_iy,
             ix_arm, k_qr, ir_ix, cr_ix, alloc,
