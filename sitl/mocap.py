@@ -44,6 +44,7 @@ class MocapParams:
         return replace(self, position_noise_sd_m=0.0, attitude_noise_sd_rad=0.0, velocity_noise_sd_m_s=0.0)
 
 
+
 def _quat_exp(rx: float, ry: float, rz: float) -> tuple[float, float, float, float]:
     angle = math.sqrt(rx * rx + ry * ry + rz * rz)
     if angle < 1e-12:
