@@ -17,6 +17,12 @@ that numpy rounds as Python does, and the sines and cosines come from
 what makes a chaotic run (a tumbling vehicle, a filter at its stability edge)
 come out the same on both paths.
 
+The plant's constants are each vehicle's :class:`sitl.model.PlantConstants` (the scalar
+model's own), stacked.  Eq. 1-2, the wind and the noise are written twice (tuples of
+floats there, stacked rows of arrays here: one form for both would slow one of them);
+tests/test_laws.py checks this twin against the scalar code bit for bit over random
+plants, states, commands, winds and noise.
+
 Sensors: :meth:`BatchSimulator.observe` adds the noise of :class:`sitl.sensors.Sensors`.
 Each noisy vehicle has its own ``numpy.random.Generator`` seeded as ``Sensors``
 seeds it, drawn ``randn(12)`` per step and scaled by the SDs as ``Sensors``

@@ -294,8 +294,8 @@ class DscController:
     def _prepare(self) -> None:
         """The step's constants, computed once per model and gains (:class:`DscConstants`, shared with the batch)."""
         self._airframe_alloc = not self.model.airframe.is_paper
+        # The cascade's constants, public: the batch twin builds the same per vehicle.
         self.constants = c = DscConstants.of(self.model, self.gains, self._signs)
-        """The cascade's constants (the batch twin builds the same per vehicle)."""
         # The same values as plain tuples for the step: CPython unpacks an exact tuple on its fast path.
         self._step_consts = cast(_StepConsts, (tuple(c.model), *(tuple(a) for a in c[1:7]), *c[7:]))
 

@@ -7,6 +7,11 @@ eq. 2's order); what may differ per vehicle is the nominal model and the gains
 The arithmetic is :meth:`DscController.step`'s, operation for operation and in
 the same order (eq. 3, 5, 8, 9/11, 12, 13 and the allocation of eq. 1), with the
 departures D2-D5 and C1-C2 of docs/model.md as the scalar controller has them.
+Its constants are not re-derived: each vehicle's
+:class:`autopilot.control.dsc.DscConstants` (the scalar controller's own) is stacked
+into arrays, and the allocation is :class:`autopilot.control.allocation.Allocation`'s
+batch method on the same constants.  tests/test_laws.py checks the two cascades bit for
+bit over random models, gains and states.
 The transcendental functions come from :mod:`dscquad.vecmath`, which gives
 ``math``'s bits, so the two controllers give the same bits for the same input.
 Only the paper's signs are supported (no ``printed_signs``).

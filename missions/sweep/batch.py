@@ -19,13 +19,14 @@ without storing the series:
 
 Runs share a batch when they share the step, the duration, the start time, the
 trace rate and the reference (:func:`batch_key`): every run of one sweep does.
-Anything else flies on the scalar path: a reference of a kind the batch does not
-know to be pure, a controller other than the DSC cascade (all the batch twin
-flies), a sensor-level run (IMU, position source and estimator) or lagged or
-delayed motors (``[actuators]``), which the batch twin does not model.  A
-vehicle whose run ends early (the model diverges, or the scalar code would
-raise) leaves the batch at that step with the row the scalar
-path gives; the others go on.
+The twin flies only what it models, declared field by field of
+:class:`missions.scenario.Scenario`: :data:`MODELLED_FIELDS` at any value,
+:data:`NOT_MODELLED` only at the value the twin flies (the DSC cascade, state
+level, ideal motors, no disturbance, no battery); anything else, and any field
+declared neither way, flies on the scalar path, and :func:`batch_refusal` names
+the fields.  A vehicle whose run ends early (the model diverges, or the scalar
+code would raise) leaves the batch at that step with the row the scalar path
+gives; the others go on.
 """
 
 from __future__ import annotations
