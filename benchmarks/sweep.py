@@ -115,13 +115,13 @@ def sweep(spec: Path, out: Path, engine: str, workers: int) -> tuple[Cpu, str]:
 
 def cross_check(batch_dir: Path, scalar_dir: Path) -> tuple[int, float, float, int]:
     """(rows compared, max |difference| of the floats, max relative difference, other fields that differ)."""
-    batch = {r["run_id"]: r for r in read_results(batch_dir, {})}
+    batch = {r.run_id: r.cells() for r in read_results(batch_dir, {})}
     scalar = read_results(scalar_dir, {})
     worst = worst_rel = 0.0
     mismatches = 0
     for row in scalar:
-        other = batch[row["run_id"]]
-        for key, value in row.items():
+        other = batch[row.run_id]
+        for key, value in row.cells().items():
             got = other[key]
             if isinstance(value, float) and isinstance(got, float):
                 d = abs(got - value)

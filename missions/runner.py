@@ -22,17 +22,18 @@ import tempfile
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol, TextIO
 
 import numpy as np
 
+from autopilot.control.base import ControlOutput
 from autopilot.control.registry import ControllerError
 from dscquad.log_schema import COLUMNS, control_row, truth_row
 from dscquad.runtime import RowLog, atomic_write_text, publish
 from dscquad.step_timer import LOCKSTEP_BUDGET_WHY, StepTimer, lockstep_budget_s
 from dscquad.types import MotorCommand, Reference, RunOutcome, VehicleState
 from missions.build import flight_core, simulator
-from missions.metrics import compute_metrics
+from missions.metrics import Document, compute_metrics, metrics_document
 from missions.record import RunRecord
 from missions.scenario import Scenario, with_controller
 from sitl.model import ModelDiverged
@@ -72,12 +73,11 @@ def run_in_process(
         return run_sensor_level(scenario, wire)
     sim = simulator(scenario)
     flight = flight_core(scenario)
-    control = flight.control
     report = bool(step_budget_s or timed)
     # No budget given: the lockstep default, as the autopilot process has it (dscquad.step_timer.lockstep_budget_s).
     budget = step_budget_s if step_budget_s else lockstep_budget_s(scenario.run.duration_s, scenario.run.dt_s)
     timer = StepTimer(budget)
-    control = _timed(control, timer, flight.name, "real time" if step_budget_s else LOCKSTEP_BUDGET_WHY)
+    control = _timed(flight.control, timer, flight.name, "real time" if step_budget_s else LOCKSTEP_BUDGET_WHY)
     log = RowLog(len(COLUMNS), on_block)
     append = log.append
     outcome, detail = RunOutcome.COMPLETED, ""
@@ -101,12 +101,14 @@ def run_in_process(
     return RunRecord(scenario, log.table(), outcome, detail, extra=extra)
 
 
-def _timed(
-    control: Any, timer: StepTimer, name: str, why: str = "real time"
-) -> Any:  # (VehicleState) -> (Reference, ControlOutput), raising ControllerError when too slow
+_Control = Callable[[VehicleState], tuple[Reference, ControlOutput]]
+
+
+def _timed(control: _Control, timer: StepTimer, name: str, why: str = "real time") -> _Control:
+    """``control``, raising ControllerError when a call takes longer than the timer's budget."""
     perf = time.perf_counter_ns
 
-    def timed(measured: VehicleState) -> tuple[Reference, Any]:
+    def timed(measured: VehicleState) -> tuple[Reference, ControlOutput]:
         t0 = perf()
         result = control(measured)
         if timer.add(perf() - t0):
@@ -158,15 +160,15 @@ class CsvStream:
             self.discard()  # not committed: whatever happened, leave nothing half-written
 
 
-def write_outputs(record: RunRecord, out_dir: str | Path, *, csv: CsvStream | None = None) -> dict[str, Any]:
-    """Write DIR/timeseries.csv and DIR/metrics.json; return the metrics.
+def write_outputs(record: RunRecord, out_dir: str | Path, *, csv: CsvStream | None = None) -> Document:
+    """Write DIR/timeseries.csv and DIR/metrics.json; return metrics.json's document.
 
     With ``csv`` the rows streamed into it during the run are kept, the rest written, and it is committed.
     """
     out = Path(out_dir)
-    metrics = compute_metrics(record)
+    metrics = metrics_document(compute_metrics(record))
 
-    def js(fh: Any) -> None:
+    def js(fh: TextIO) -> None:
         json.dump(metrics, fh, indent=2, allow_nan=False, default=_json_default)
         fh.write("\n")
 
@@ -186,9 +188,11 @@ def _write_rows(stream: CsvStream, table: np.ndarray) -> None:
         stream.write(table[start : start + RowLog.BLOCK_ROWS])
 
 
-def _json_default(o: Any) -> Any:
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
+def _json_default(o: object) -> float | int:
+    if isinstance(o, np.floating):
+        return float(o)
+    if isinstance(o, np.integer):
+        return int(o)
     raise TypeError(f"not JSON-serialisable: {o!r}")
 
 

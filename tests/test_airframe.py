@@ -70,9 +70,11 @@ def test_every_controller_flies_eq15_alike_on_a_px4_quad_x(controller: str) -> N
     x = dataclasses.replace(
         base, nominal=dataclasses.replace(base.nominal, airframe=Airframe(Geometry.X, MotorOrder.PX4))
     )
-    paper, quad_x = compute_metrics(run_in_process(base)), compute_metrics(run_in_process(x))
+    paper, quad_x = (compute_metrics(run_in_process(s)).core for s in (base, x))
+    assert paper is not None and paper.tracking is not None and quad_x is not None and quad_x.tracking is not None
     for axis in ("x", "y", "z"):  # the same U on a matching plant: the same flight, to rounding
-        assert quad_x["max_error_m"][axis] == pytest.approx(paper["max_error_m"][axis], rel=1e-6, abs=1e-9)
+        got, want = getattr(quad_x.tracking.max_error_m, axis), getattr(paper.tracking.max_error_m, axis)
+        assert got == pytest.approx(want, rel=1e-6, abs=1e-9)
 
 
 def test_a_scenario_names_its_airframe_and_bad_values_are_refused() -> None:

@@ -14,12 +14,12 @@ from autopilot.control.dsc_batch import DscBatchController
 from autopilot.flight import FlightCore
 from autopilot.references import PaperTrajectory
 from dscquad import vecmath
-from dscquad.types import MotorCommand, VehicleState
+from dscquad.types import MotorCommand, RunOutcome, VehicleState
 from missions.build import simulator as make_simulator
 from missions.scenario import InitialState, PlantUncertainty, Scenario, load_scenario
 from missions.sweep import loads_spec
 from missions.sweep.batch import batch_key, group_tasks, run_batch
-from missions.sweep.rows import TABLE_ONLY_COLUMNS
+from missions.sweep.rows import TABLE_ONLY_COLUMNS, RunResult
 from missions.sweep.spec import RunTask
 from missions.sweep.worker import run_one
 from sitl.batch import BatchSimulator
@@ -180,8 +180,9 @@ def test_batch_twins_give_the_scalar_cores_bits() -> None:
             assert s.truth[1:] == tuple(sim.x[:, i].tolist())
 
 
-def _assert_rows_equal(batch: tuple[dict, dict | None], scalar: tuple[dict, dict | None]) -> float:
-    (rb, tb), (rs, ts) = batch, scalar
+def _assert_rows_equal(batch: RunResult, scalar: RunResult) -> float:
+    (row_b, tb), (row_s, ts) = batch, scalar
+    rb, rs = row_b.cells(), row_s.cells()
     assert rb.keys() == rs.keys()
     worst = 0.0
     for key, expected in rs.items():
@@ -203,11 +204,11 @@ def test_a_varied_sweep_gives_the_same_rows_on_both_engines() -> None:
     scalar = [run_one(t) for t in tasks]
     worst = max(_assert_rows_equal(b, s) for b, s in zip(batch, scalar))
     assert worst < TOL
-    details = [row["detail"] for row, _ in scalar]
+    details = [row.detail for row, _ in scalar]
     # The sweep covers what it claims: the model's bounds, the runaway rule, completed runs, every wind kind.
     assert any(d.startswith("pitch beyond 89 deg") for d in details)
     assert any(d.startswith("tracking error") and "diverged_error_m = 2 m" in d for d in details)
-    assert sum(row["outcome"] == "completed" for row, _ in scalar) >= 10
+    assert sum(row.outcome is RunOutcome.COMPLETED for row, _ in scalar) >= 10
     assert {t.scenario.wind.kind for t in tasks} == {"none", "constant", "step", "gust"}
 
 
@@ -349,4 +350,4 @@ def test_a_run_the_batch_twin_does_not_model_flies_on_the_scalar_path(change: st
 
     by_engine = run_tasks([ideal, changed])
     assert repr(by_engine[1]) == repr(run_one(changed))
-    assert by_engine[1][0]["max_xy_m"] != by_engine[0][0]["max_xy_m"]
+    assert by_engine[1][0].metrics.max_xy_m != by_engine[0][0].metrics.max_xy_m

@@ -80,8 +80,8 @@ def test_allocation_saturation_is_recorded(flight, name, saturates):
         assert demanded.max() > limit  # ...which is why it clipped
     from missions.metrics import compute_metrics
 
-    m = compute_metrics(rec)
-    assert m["clipped_fraction"] == pytest.approx(float(np.mean(alloc > 0.5)))
+    m = compute_metrics(rec).core
+    assert m is not None and m.clipped_fraction == pytest.approx(float(np.mean(alloc > 0.5)))
 
 
 def test_nominal_tracks_eq15_within_the_paper_figures(flight):
@@ -119,8 +119,8 @@ def test_offset_start_settles_within_3_s_and_forgets_its_start(flight):
     """Fig. 3b (blue): from 0.5 m N / 0.5 m W of the reference, |e_X|, |e_Y| < 0.05 m within 3 s."""
     rec, nom = flight("offset-start"), flight("nominal")
     assert (rec.column("x")[0], rec.column("y")[0]) == (0.5, -0.5)
-    metrics = compute_metrics(rec)
-    assert metrics["settle_time_xy_s"] is not None and metrics["settle_time_xy_s"] <= 3.0
+    metrics = compute_metrics(rec).core
+    assert metrics is not None and metrics.settle_time_xy_s is not None and metrics.settle_time_xy_s <= 3.0
     e = errors(rec)
     after = rec.column("t") >= 3.0
     assert np.max(np.abs(e["x"][after])) < 0.05 and np.max(np.abs(e["y"][after])) < 0.05

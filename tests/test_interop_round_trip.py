@@ -77,6 +77,7 @@ def test_the_sensor_level_round_trip_flies_as_the_in_process_sensor_level_run(tm
     from missions.sensor_run import run_sensor_level
 
     metrics, _ = round_trip(tmp_path, "--sensors", "hil", "--home", "47.397742,8.545594,488")
-    local = compute_metrics(run_sensor_level(load_scenario(SCENARIO).with_level("hil")))
+    local = compute_metrics(run_sensor_level(load_scenario(SCENARIO).with_level("hil"))).core
+    assert local is not None and local.tracking is not None
     for axis in ("x", "y", "z"):  # GPS-level errors (about a metre), the same to the wire's rounding
-        assert metrics["max_error_m"][axis] == pytest.approx(local["max_error_m"][axis], abs=0.02)
+        assert metrics["max_error_m"][axis] == pytest.approx(getattr(local.tracking.max_error_m, axis), abs=0.02)

@@ -10,6 +10,7 @@ import pytest
 
 from dscquad.parameters import ParamError
 from missions.judge import Bounds, Criterion, OscillationSettings, bounds_for, detect_oscillation, judge_run
+from missions.metrics import Axes, CoreMetrics, JudgeMeasures, Oscillation, Tilt, Tracking
 from missions.replay.realism_rungs import rung_documents
 from missions.runner import run_in_process
 from missions.scenario import load_scenario, parse
@@ -173,20 +174,28 @@ def test_the_replay_flight_checks_judge_every_run_and_leave_a_failed_run_unjudge
     assert failed.verdict is None and "boom" in failed.row()[2]
 
 
+def _point(max_z_m: float, clipped: float, cycle: bool | None) -> tuple[CoreMetrics, JudgeMeasures | None]:
+    """A sweep point's metrics: 1 cm in x and y, 1 deg of yaw; ``cycle`` None: no limit-cycle answer (batch)."""
+    err = Axes(0.01, 0.01, max_z_m)
+    core = CoreMetrics(Tracking(err, err, err, 1.0), 1.0, clipped, Tilt(0.0, 0.0))
+    osc = None if cycle is None else JudgeMeasures(0.01, Oscillation(cycle, 2.0, "omega1", 1.0, 1.0, ""))
+    return core, osc
+
+
 @pytest.mark.parametrize(
-    "metrics, expected",
+    "point, expected",
     [
-        ({"max_error_m": {"x": 0.01, "y": 0.01, "z": 0.01}, "max_yaw_error_deg": 1.0, "clipped_fraction": 0.0,
-          "oscillation": {"detected": False}}, []),
-        ({"max_error_m": {"x": 0.01, "y": 0.01, "z": 0.224}, "max_yaw_error_deg": 1.0, "clipped_fraction": 0.92,
-          "oscillation": {"detected": True}}, ["tracking z", "saturation", "oscillation"]),
-        ({"max_error_m": {"x": 0.01, "y": 0.01, "z": 0.01}, "max_yaw_error_deg": 1.0, "clipped_fraction": 0.0},
-         ["oscillation"]),  # not looked for (the batch engine): not passed
+        ((0.01, 0.0, False), []),
+        ((0.224, 0.92, True), [Criterion.TRACKING_Z, Criterion.SATURATION, Criterion.OSCILLATION]),
+        ((0.01, 0.0, None), [Criterion.OSCILLATION]),  # not looked for (the batch engine): not passed
     ],
-)  # fmt: skip
-def test_a_sweep_point_passes_only_on_every_criterion(metrics: dict[str, Any], expected: list[str]):
+)
+def test_a_sweep_point_passes_only_on_every_criterion(
+    point: tuple[float, float, bool | None], expected: list[Criterion]
+) -> None:
     from missions.sweep.rows import failed_criteria, metric_values
     from missions.sweep.spec import Criteria
 
+    core, judge = _point(*point)
     crit = Criteria(pass_max_error_xy_m=0.05, pass_no_limit_cycle=True)
-    assert failed_criteria(crit, metric_values(metrics), metrics) == expected
+    assert failed_criteria(crit, metric_values(core, judge), judge) == expected

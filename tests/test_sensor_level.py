@@ -141,7 +141,9 @@ def test_a_gps_outage_in_a_scenario_flight_is_flagged_for_as_long_as_no_fix_is_f
     assert lost[(t > 3.93) & (t < 6.11)].all()
     from missions.metrics import compute_metrics
 
-    assert compute_metrics(rec)["estimation_error"]["aiding_lost_s"] == pytest.approx(6.12 - 3.922, abs=0.01)
+    table = compute_metrics(rec).table
+    assert table is not None and table.estimation_error is not None
+    assert table.estimation_error.aiding_lost_s == pytest.approx(6.12 - 3.922, abs=0.01)
 
 
 # ------------------------------------------------------------------ two processes

@@ -15,11 +15,14 @@ from pathlib import Path
 
 import pytest
 
+from dscquad.types import RunOutcome
+from missions.judge.criteria import Criterion
 from missions.sweep import ResultsError, SweepSpecError, load_spec, loads_spec, read_results, run_sweep
 from missions.sweep.cli import main
 from missions.sweep.paths import PARAMS, apply
 from missions.sweep.report import margin, write_report
 from missions.sweep.rows import TABLE_ONLY_COLUMNS
+from missions.sweep.spec import Engine
 from missions.sweep.store import RESULTS, ResultsTable
 from missions.sweep.worker import columns
 
@@ -208,11 +211,12 @@ def test_resume_refuses_a_table_from_other_code(local_run: Path, tmp_path: Path)
 def test_the_scalar_engine_gives_the_rows_of_the_batch_engine(local_run: Path, tmp_path: Path) -> None:
     spec = loads_spec(SMALL.replace("seed = 3", 'seed = 3\nengine = "scalar"'), "small")
     result = run_sweep(spec, tmp_path, workers=2, progress=False)
-    assert result.engine == "scalar" and result.computed == 8
+    assert result.engine is Engine.SCALAR and result.computed == 8
     batch, scalar = read_results(local_run, {}), read_results(tmp_path, {})
-    assert [r["run_id"] for r in batch] == [r["run_id"] for r in scalar]
-    for b, s in zip(batch, scalar):
-        for key, value in s.items():
+    assert [r.run_id for r in batch] == [r.run_id for r in scalar]
+    for row_b, row_s in zip(batch, scalar):
+        b = row_b.cells()
+        for key, value in row_s.cells().items():
             if key in TABLE_ONLY_COLUMNS:  # the judge's effort and limit cycle need the per-step table
                 assert b[key] is None
             elif isinstance(value, float):
@@ -297,18 +301,19 @@ values = [0.0, 1000.0]
     spec = loads_spec(text, "diverge")
     result = run_sweep(spec, tmp_path, workers=1, progress=False)
     assert result.computed == 4 and result.diverged == 3
-    rows = {(r["plant.mass_scale"], r["initial.omega_y_deg_s"]): r for r in read_results(tmp_path, {})}
+    rows = {(r.param("plant.mass_scale"), r.param("initial.omega_y_deg_s")): r for r in read_results(tmp_path, {})}
     ok = rows[(1.0, 0.0)]
-    assert ok["outcome"] == "completed" and ok["max_xy_m"] < 0.02
+    assert ok.outcome is RunOutcome.COMPLETED and ok.metrics.max_xy_m is not None and ok.metrics.max_xy_m < 0.02
     # a 60 deg start saturates the motors on more than the judge's 5 % of steps: completed, not passed
-    assert ok["passed"] is False and ok["failed"] == "saturation", ok["failed"]
+    assert ok.passed is False and ok.failed == (Criterion.SATURATION,), ok.failed
+    assert ok["failed"] == "saturation" and ok["outcome"] == "completed"  # the table's cells
     tumble = rows[(1.0, 1000.0)]
-    assert tumble["outcome"] == "diverged" and "pitch beyond 89 deg" in tumble["detail"]
-    assert tumble["passed"] is False and tumble["t_end_s"] < 1.0
+    assert tumble.outcome is RunOutcome.DIVERGED and "pitch beyond 89 deg" in tumble.detail
+    assert tumble.passed is False and tumble.t_end_s is not None and tumble.t_end_s < 1.0
     heavy = rows[(10.0, 0.0)]
-    assert heavy["outcome"] == "diverged" and "beyond [criteria] diverged_error_m = 5 m" in heavy["detail"]
-    assert heavy["max_z_m"] > 5.0
-    stable = margin(spec, read_results(tmp_path, {}), "plant.mass_scale", lambda r: r["outcome"] == "completed")
+    assert heavy.outcome is RunOutcome.DIVERGED and "beyond [criteria] diverged_error_m = 5 m" in heavy.detail
+    assert heavy.metrics.max_z_m is not None and heavy.metrics.max_z_m > 5.0
+    stable = margin(spec, read_results(tmp_path, {}), "plant.mass_scale", lambda r: r.completed)
     assert (stable.lo, stable.hi, stable.above) == (1.0, 1.0, 10.0)
 
 
@@ -355,7 +360,7 @@ def test_an_actuator_axis_flies_as_the_scenario_with_that_actuators_table(tmp_pa
     )
     results = run_tasks(spec.runs)
     assert repr(results[1]) == repr(run_one(dataclasses.replace(lagged, scenario=load_scenario(by_hand))))
-    assert results[0][0]["max_xy_m"] != results[1][0]["max_xy_m"]  # the lag is felt
+    assert results[0][0].metrics.max_xy_m != results[1][0].metrics.max_xy_m  # the lag is felt
     with pytest.raises(SweepSpecError, match="actuators.link_delay_steps.*expected an integer in \\[0, 50\\]"):
         loads_spec('[sweep]\nname="a"\nbase="nominal"\n[[axis]]\nparam="actuators.link_delay_steps"\nvalues=[0, 51]')
     with pytest.raises(SweepSpecError, match="set the same thing"):
@@ -395,7 +400,8 @@ def test_a_sensor_axis_flies_as_the_scenario_whose_sensor_table_says_the_same(tm
     )
     results = run_tasks(spec.runs)
     assert repr(results[1]) == repr(run_one(dataclasses.replace(rough, scenario=load_scenario(by_hand))))
-    assert results[1][0]["max_xy_m"] > 3 * results[0][0]["max_xy_m"]  # a 30 cm RTK error is flown on
+    rough_xy, precise_xy = results[1][0].metrics.max_xy_m, results[0][0].metrics.max_xy_m  # a 30 cm RTK error ...
+    assert rough_xy is not None and precise_xy is not None and rough_xy > 3 * precise_xy  # ... is flown on
 
 
 @pytest.mark.parametrize(

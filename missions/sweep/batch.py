@@ -41,7 +41,7 @@ from autopilot.control.dsc_batch import BatchControlOutput, DscBatchController
 from autopilot.references import HoldReference, PaperTrajectory
 from autopilot.waypoint_reference import WaypointTrajectory
 from dscquad.types import Reference, RunOutcome
-from missions.metrics import SETTLE_BAND_M, WINDOW_START_S
+from missions.metrics import SETTLE_BAND_M, WINDOW_START_S, Reductions, core_metrics
 from missions.scenario import Scenario
 from missions.sweep.rows import RunResult, failed_row, make_row, make_trace
 from missions.sweep.spec import RunTask
@@ -227,29 +227,24 @@ class _Metrics:
         dt_us: int,
     ) -> RunResult:
         """Vehicle j's row and trace after ``rows`` logged steps, as run_one builds them from the table."""
-        m: dict[str, Any] = {}
-        if rows:
-            n_win = rows - self.window_step
-            if n_win > 0:
-                m["rms_error_m"] = {a: _f(np.sqrt(self.sum_sq[i, j] / n_win)) for i, a in enumerate("xyz")}
-                m["max_error_m"] = {a: _f(self.max_abs[i, j]) for i, a in enumerate("xyz")}
-                m["mean_abs_error_m"] = {a: _f(self.sum_abs[i, j] / n_win) for i, a in enumerate("xyz")}
-                m["max_yaw_error_deg"] = _f(np.degrees(self.max_yaw[j]))
-            last = int(self.last_outside[j])
-            if last < 0:
-                m["settle_time_xy_s"] = t0_us * 1e-6
-            else:
-                m["settle_time_xy_s"] = (t0_us + (last + 1) * dt_us) * 1e-6 if last + 1 < rows else None
-            m["clipped_fraction"] = _f(int(self.clipped[j]) / rows)
-            m["dsc_lag_rms_rad"] = {
-                "theta": _f(np.sqrt(self.sum_lag[1, j] / rows)),
-                "phi": _f(np.sqrt(self.sum_lag[0, j] / rows)),
-            }
+        n_win = max(rows - self.window_step, 0)
+        reductions = Reductions(
+            steps=rows,
+            window_steps=n_win,
+            sum_sq_error=self.sum_sq[:, j],
+            sum_abs_error=self.sum_abs[:, j],
+            max_abs_error=self.max_abs[:, j],
+            max_abs_yaw_error_rad=self.max_yaw[j],
+            last_outside=int(self.last_outside[j]),
+            clipped_steps=int(self.clipped[j]),
+            sum_sq_lag=(self.sum_lag[1, j], self.sum_lag[0, j]),  # (theta, phi) of the controller's (phi, theta)
+        )
+        core = core_metrics(reductions, lambda k: (t0_us + k * dt_us) * 1e-6)
         runaway = None
         if self.runaway[j]:
             runaway = ((t0_us + int(self.runaway_step[j]) * dt_us) * 1e-6, float(self.runaway_err[j]))
         last_time_s = (t0_us + (rows - 1) * dt_us) * 1e-6 if rows else 0.0
-        row = make_row(task, outcome, detail, m, rows, last_time_s, runaway)
+        row = make_row(task, outcome, detail, core, None, rows, last_time_s, runaway)
         trace = None
         if self.every > 0 and rows:
             n = (rows + self.every - 1) // self.every
@@ -257,11 +252,6 @@ class _Metrics:
             series = {name: tr[:, i].tolist() for i, name in enumerate(("x", "y", "z", "ex", "ey", "ez"))}
             trace = make_trace(task, t0_us * 1e-6, series)
         return row, trace
-
-
-def _f(x: Any) -> float | None:
-    v = float(x)
-    return v if np.isfinite(v) else None
 
 
 def _window_step(t0_us: int, dt_us: int, steps: int) -> int:

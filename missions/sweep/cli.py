@@ -15,9 +15,9 @@ from pathlib import Path
 from autopilot.control.registry import scalar_path_note
 from dscquad.parameters import ParamError
 from missions.cli import add_controller_option
-from missions.sweep.execute import SweepError, SweepInterrupted, run_sweep, runs_per_hour
+from missions.sweep.execute import SweepError, SweepInterrupted, SweepResult, run_sweep, runs_per_hour
 from missions.sweep.paths import describe
-from missions.sweep.spec import Engine, load_spec
+from missions.sweep.spec import Engine, SweepSpec, load_spec
 from missions.sweep.store import ResultsError
 
 
@@ -89,47 +89,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"dscquad sweep: error: --chunk-size {args.chunk_size}: expected at least 1", file=sys.stderr)
         return 2
     try:
-        spec = load_spec(args.spec, args.controller)
-        out = Path(args.out) if args.out else default_out(spec.name, args.controller)
-        if out.exists() and not out.is_dir():
-            print(f"dscquad sweep: error: --out {out}: exists and is not a folder", file=sys.stderr)
-            return 2
-        if args.dry_run:
-            print(
-                f"{spec.source}: {len(spec.runs)} runs of {spec.base.run.duration_s:g} s, base {spec.settings.base!r}, "
-                f"controller {spec.base.controller.kind}"
-            )
-            for task in spec.runs[:20]:
-                print(f"  {task.run_id}  " + ", ".join(f"{k} = {v!r}" for k, v in task.values))
-            if len(spec.runs) > 20:
-                print(f"  ... {len(spec.runs) - 20} more")
-            return 0
-        if not args.report_only:
-            result = run_sweep(
-                spec,
-                out,
-                workers=args.workers,
-                dask=args.dask,
-                chunk_size=args.chunk_size,
-                progress=not args.no_progress,
-                allow_code_change=args.allow_code_change,
-                engine=Engine(args.engine) if args.engine else None,
-            )
-            rate = runs_per_hour(result)
-            print(
-                f"{spec.name}: {result.computed} runs computed, {result.skipped} already in the table "
-                f"({result.diverged} diverged, {result.failed} failed) on {result.executor} x{result.workers}, "
-                f"{result.engine} engine"
-                + (f", {rate:,.0f} runs/hour" if rate == rate else "")
-                + f" -> {out / 'results.csv'}"
-            )
-            note = scalar_path_note(spec.base.controller.kind)
-            if note and result.engine == "batch":
-                print(f"  ({note})")
-        if not args.no_report:
-            from missions.sweep.report import write_report
-
-            print(f"report -> {write_report(spec, out)}")
+        return _run(args)
     except SweepInterrupted as exc:
         print(f"dscquad sweep: {exc}", file=sys.stderr)
         return 130
@@ -140,4 +100,57 @@ def main(argv: Sequence[str] | None = None) -> int:
         where = f" ({exc.filename})" if exc.filename else ""
         print(f"dscquad sweep: error: {exc.strerror or exc}{where}; the runs written so far are kept", file=sys.stderr)
         return 2
+
+
+def _run(args: argparse.Namespace) -> int:
+    """Load the spec, then list its runs (--dry-run), or run them and write the report."""
+    spec = load_spec(args.spec, args.controller)
+    out = Path(args.out) if args.out else default_out(spec.name, args.controller)
+    if out.exists() and not out.is_dir():
+        print(f"dscquad sweep: error: --out {out}: exists and is not a folder", file=sys.stderr)
+        return 2
+    if args.dry_run:
+        _dry_run(spec)
+        return 0
+    if not args.report_only:
+        result = run_sweep(
+            spec,
+            out,
+            workers=args.workers,
+            dask=args.dask,
+            chunk_size=args.chunk_size,
+            progress=not args.no_progress,
+            allow_code_change=args.allow_code_change,
+            engine=Engine(args.engine) if args.engine else None,
+        )
+        _summary(spec, result, out)
+    if not args.no_report:
+        from missions.sweep.report import write_report
+
+        print(f"report -> {write_report(spec, out)}")
     return 0
+
+
+def _dry_run(spec: SweepSpec) -> None:
+    print(
+        f"{spec.source}: {len(spec.runs)} runs of {spec.base.run.duration_s:g} s, base {spec.settings.base!r}, "
+        f"controller {spec.base.controller.kind}"
+    )
+    for task in spec.runs[:20]:
+        print(f"  {task.run_id}  " + ", ".join(f"{k} = {v!r}" for k, v in task.values))
+    if len(spec.runs) > 20:
+        print(f"  ... {len(spec.runs) - 20} more")
+
+
+def _summary(spec: SweepSpec, result: SweepResult, out: Path) -> None:
+    rate = runs_per_hour(result)
+    print(
+        f"{spec.name}: {result.computed} runs computed, {result.skipped} already in the table "
+        f"({result.diverged} diverged, {result.failed} failed) on {result.executor} x{result.workers}, "
+        f"{result.engine.value} engine"
+        + (f", {rate:,.0f} runs/hour" if rate == rate else "")
+        + f" -> {out / 'results.csv'}"
+    )
+    note = scalar_path_note(spec.base.controller.kind)
+    if note and result.engine is Engine.BATCH:
+        print(f"  ({note})")

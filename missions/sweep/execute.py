@@ -36,6 +36,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from dscquad.types import RunOutcome
 from missions.sweep.batch import MAX_BATCH
 from missions.sweep.rows import EncodedResult, columns
 from missions.sweep.spec import Engine, RunTask, SweepSpec
@@ -88,7 +89,7 @@ class SweepResult:
     executor: str
     workers: int
     chunk_size: int
-    engine: str = Engine.BATCH.value
+    engine: Engine = Engine.BATCH
 
 
 def auto_chunk_size(n_runs: int, workers: int, steps: int, engine: Engine = Engine.BATCH) -> int:
@@ -380,18 +381,12 @@ def run_sweep(
     out = Path(out_dir)
     t0 = time.perf_counter()
     eng = engine if engine is not None else spec.engine
-    table = ResultsTable(out, columns(spec.params))
-    if table.done and not allow_code_change:
-        try:
-            _check_code(out, eng)
-        except ResultsError:
-            table.close()
-            raise
+    table = _open_table(spec, out, eng, allow_code_change)
     todo = [t for t in spec.runs if t.run_id not in table.done]
     skipped = len(spec.runs) - len(todo)
     own = executor is None
     ex = executor
-    computed = diverged = failed = 0
+    counts = _Counts()
     interrupted = False
     bar = None
     size = 0
@@ -412,22 +407,14 @@ def run_sweep(
         )
         if todo:
             for result in used.map_chunks(chunked(todo, size), eng):
-                new = [(row, trace) for row, trace in result if row["run_id"] not in table.done]
-                table.append_many(new)
-                for row, _ in new:
-                    computed += 1
-                    diverged += row["outcome"] == "diverged"
-                    failed += row["outcome"] == "failed"
-                bar.update(len(result))
-                if diverged or failed:
-                    bar.set_postfix(diverged=diverged, failed=failed, refresh=False)
+                counts.add(table, result, bar)
                 if on_chunk is not None:
-                    on_chunk(computed)
+                    on_chunk(counts.computed)
         if len(table.done & {t.run_id for t in spec.runs}) == len(spec.runs):
             table.sort()
     except KeyboardInterrupt:
         interrupted = True
-        raise SweepInterrupted(skipped + computed, len(spec.runs), out) from None
+        raise SweepInterrupted(skipped + counts.computed, len(spec.runs), out) from None
     finally:
         if bar is not None:
             bar.close()
@@ -441,15 +428,48 @@ def run_sweep(
         out,
         len(spec.runs),
         skipped,
-        computed,
-        diverged,
-        failed,
+        counts.computed,
+        counts.diverged,
+        counts.failed,
         time.perf_counter() - t0,
         ex.name if ex is not None else "none",
         ex.workers if ex is not None else 0,
         size,
-        eng.value,
+        eng,
     )
+
+
+def _open_table(spec: SweepSpec, out: Path, engine: Engine, allow_code_change: bool) -> ResultsTable:
+    """The sweep's results table, refused (and closed) if its rows came from other code or another engine."""
+    table = ResultsTable(out, columns(spec.params))
+    if table.done and not allow_code_change:
+        try:
+            _check_code(out, engine)
+        except ResultsError:
+            table.close()
+            raise
+    return table
+
+
+@dataclass
+class _Counts:
+    """The runs a sweep computed, and how many of them diverged or failed."""
+
+    computed: int = 0
+    diverged: int = 0
+    failed: int = 0
+
+    def add(self, table: ResultsTable, result: ChunkResult, bar: tqdm[object]) -> None:
+        """A finished chunk into the table (the runs it does not hold yet), the counts and the progress bar."""
+        new = [(row, trace) for row, trace in result if row.run_id not in table.done]
+        table.append_many(new)
+        for row, _ in new:
+            self.computed += 1
+            self.diverged += row.outcome is RunOutcome.DIVERGED
+            self.failed += row.outcome is RunOutcome.FAILED
+        bar.update(len(result))
+        if self.diverged or self.failed:
+            bar.set_postfix(diverged=self.diverged, failed=self.failed, refresh=False)
 
 
 def runs_per_hour(result: SweepResult) -> float:

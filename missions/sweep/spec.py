@@ -18,22 +18,17 @@ import hashlib
 import itertools
 import json
 import math
-import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from dscquad.parameters import ParamError, load, param
 from dscquad.tomlfile import TomlFileError, parse_toml, read_toml
 from missions.scenario import Scenario, ScenarioError, load_scenario, resolve, with_controller
+from missions.sweep.axes import MAX_RUNS, Axis, Value, parse_axis
 from missions.sweep.paths import (
-    BOOL,
-    INT,
     SENSOR_LEVEL_SECTIONS,
-    STR,
     ParamInfo,
     apply,
     check_conflicts,
@@ -42,11 +37,7 @@ from missions.sweep.paths import (
 )
 
 SWEEP_DIR = Path(__file__).resolve().parent.parent / "sweeps"
-DISTS = ("uniform", "loguniform", "normal", "integers", "choice")
 _SECTIONS = ("sweep", "fixed", "criteria", "report", "axis")
-_AXIS_KEYS = ("param", "values", "start", "stop", "num", "spacing", "dist", "low", "high", "mean", "sd")
-#: Runs of one spec at most (a typo such as num = 1e6 should not start a week of flights).
-MAX_RUNS = 1_000_000
 
 
 class SweepSpecError(ParamError):
@@ -72,11 +63,9 @@ class SweepSettings:
     seed: int = 0
     samples: int = 1
     trace_hz: float = param("Hz", 0.0, 1000.0, "rate of the stored trajectories (0: none)", 10.0)
-    engine: str = Engine.BATCH.value
+    engine: Engine = Engine.BATCH
 
     def __post_init__(self) -> None:
-        if self.engine not in {e.value for e in Engine}:
-            raise ParamError(f"engine = {self.engine!r}: expected one of {[e.value for e in Engine]}")
         if not self.name or any(c in self.name for c in "/\\") or self.name.strip() != self.name:
             raise ParamError(f"name = {self.name!r}: expected a non-empty name without slashes")
         if self.seed < 0:
@@ -131,49 +120,13 @@ class ReportSettings:
 
 
 @dataclass(frozen=True)
-class Axis:
-    """One varied parameter: grid ``values``, or a distribution ``dist`` to draw from."""
-
-    param: str
-    values: tuple[Any, ...] = ()
-    dist: str = ""
-    low: float | None = None
-    high: float | None = None
-    mean: float | None = None
-    sd: float | None = None
-
-    @property
-    def random(self) -> bool:
-        return bool(self.dist)
-
-    def draw(self, seed: int, n: int) -> list[Any]:
-        """``n`` draws from the axis's own stream (seeded by the spec seed and the path)."""
-        rng = np.random.default_rng(np.random.SeedSequence([seed, zlib.crc32(self.param.encode())]))
-        if self.dist == "uniform":
-            assert self.low is not None and self.high is not None
-            return [float(v) for v in rng.uniform(self.low, self.high, n)]
-        if self.dist == "loguniform":
-            assert self.low is not None and self.high is not None
-            return [float(v) for v in np.exp(rng.uniform(math.log(self.low), math.log(self.high), n))]
-        if self.dist == "normal":
-            assert self.mean is not None and self.sd is not None
-            v = rng.normal(self.mean, self.sd, n)
-            if self.low is not None or self.high is not None:
-                v = np.clip(v, self.low, self.high)
-            return [float(x) for x in v]
-        if self.dist == "integers":
-            return [int(v) for v in rng.integers(int(self.low or 0), int(self.high or 0), n, endpoint=True)]
-        return [self.values[int(i)] for i in rng.integers(0, len(self.values), n)]
-
-
-@dataclass(frozen=True)
 class RunTask:
     """One flight of the sweep: everything a worker needs, nothing it must look up."""
 
     index: int
     run_id: str
     sample: int
-    values: tuple[tuple[str, Any], ...]
+    values: tuple[tuple[str, Value], ...]
     scenario: Scenario
     criteria: Criteria
     trace_every: int
@@ -184,7 +137,7 @@ class SweepSpec:
     settings: SweepSettings
     criteria: Criteria
     report: ReportSettings
-    fixed: tuple[tuple[str, Any], ...]
+    fixed: tuple[tuple[str, Value], ...]
     axes: tuple[Axis, ...]
     base: Scenario
     """The base scenario with ``[fixed]`` applied: the nominal run of the campaign."""
@@ -199,7 +152,7 @@ class SweepSpec:
     @property
     def engine(self) -> Engine:
         """The spec's engine; the scalar one when a criterion needs the per-step table (``[criteria]``)."""
-        return Engine.SCALAR if self.criteria.needs_table else Engine(self.settings.engine)
+        return Engine.SCALAR if self.criteria.needs_table else self.settings.engine
 
     @property
     def params(self) -> tuple[str, ...]:
@@ -228,138 +181,7 @@ def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _number(table: Mapping[str, Any], key: str, where: str, required: bool = True) -> float | None:
-    if key not in table:
-        if required:
-            raise ParamError(f"{where}: missing key {key!r} (expected a number)")
-        return None
-    v = table[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ParamError(f"{where} {key}: expected a finite number, got {v!r}")
-    return float(v)
-
-
-def _axis(table: Any, where: str, info_of: dict[str, ParamInfo]) -> Axis:
-    if not isinstance(table, Mapping):
-        raise ParamError(f"{where}: expected a table, got {type(table).__name__}")
-    unknown = sorted(set(table) - set(_AXIS_KEYS))
-    if unknown:
-        raise ParamError(f"{where}: unknown key {unknown[0]!r}; expected some of {list(_AXIS_KEYS)}")
-    if "param" not in table:
-        raise ParamError(f"{where}: missing key 'param' (the parameter path, e.g. 'plant.mass_scale')")
-    info = lookup(table["param"], f"{where} param")
-    where = f"{where} ({info.path})"
-    if info.fixed_only:
-        raise ParamError(f"{where}: {info.path!r} cannot vary between runs; set it in [fixed]")
-    info_of[info.path] = info
-    keys = set(table) - {"param"}
-    grid_list, grid_range = "values" in keys and "dist" not in keys, bool(keys & {"start", "stop", "num", "spacing"})
-    if "dist" in keys:
-        return _random_axis(table, info, where, keys)
-    if grid_list and grid_range:
-        raise ParamError(f"{where}: give either 'values' or 'start'/'stop'/'num', not both")
-    extra = sorted(keys & {"low", "high", "mean", "sd"})
-    if extra:
-        raise ParamError(f"{where}: key {extra[0]!r} needs 'dist' (one of {list(DISTS)})")
-    if grid_list:
-        values = table["values"]
-        if not isinstance(values, list) or not values:
-            raise ParamError(f"{where} values: expected a non-empty array of values, got {values!r}")
-        vals = tuple(info.check(v, f"{where} values[{i}]") for i, v in enumerate(values))
-    elif grid_range:
-        vals = _range_values(table, info, where)
-    else:
-        raise ParamError(
-            f"{where}: expected 'values', 'start'/'stop'/'num' (a grid) or 'dist' (random draws, one of {list(DISTS)})"
-        )
-    if len(set(vals)) != len(vals):
-        dup = next(v for v in vals if vals.count(v) > 1)
-        raise ParamError(f"{where} values: {dup!r} appears twice; expected distinct values")
-    return Axis(info.path, vals)
-
-
-def _range_values(table: Mapping[str, Any], info: ParamInfo, where: str) -> tuple[Any, ...]:
-    if info.kind in (BOOL, STR):
-        raise ParamError(f"{where}: start/stop/num need a numeric parameter; list 'values' instead")
-    start, stop = _number(table, "start", where), _number(table, "stop", where)
-    num = table.get("num")
-    if num is None:
-        raise ParamError(f"{where}: missing key 'num' (expected an integer >= 2)")
-    if isinstance(num, bool) or not isinstance(num, int) or not 2 <= num <= MAX_RUNS:
-        raise ParamError(f"{where} num: expected an integer in [2, {MAX_RUNS}], got {num!r}")
-    spacing = table.get("spacing", "linear")
-    if spacing not in ("linear", "log"):
-        raise ParamError(f"{where} spacing: expected 'linear' or 'log', got {spacing!r}")
-    assert start is not None and stop is not None
-    info.check(start, f"{where} start")
-    info.check(stop, f"{where} stop")
-    if start == stop:
-        raise ParamError(f"{where}: start = stop = {start!r}; expected a range (or 'values' for one value)")
-    if spacing == "log":
-        if start <= 0.0 or stop <= 0.0:
-            raise ParamError(f"{where}: spacing = 'log' needs start > 0 and stop > 0, got {start!r}, {stop!r}")
-        raw = np.geomspace(start, stop, num)
-    else:
-        raw = np.linspace(start, stop, num)
-    if info.kind == INT:
-        if not all(float(v).is_integer() for v in raw):
-            raise ParamError(f"{where}: start/stop/num give non-integer values; list 'values' or use dist = 'integers'")
-        return tuple(int(v) for v in raw)
-    # Round away the last-bit noise of linspace (1.2000000000000002) so that values read as written.
-    return tuple(info.check(float(f"{v:.12g}"), f"{where} value") for v in raw)
-
-
-def _random_axis(table: Mapping[str, Any], info: ParamInfo, where: str, keys: set[str]) -> Axis:
-    dist = table["dist"]
-    if dist not in DISTS:
-        raise ParamError(f"{where} dist: {dist!r} is not a distribution; expected one of {list(DISTS)}")
-    allowed = {
-        "uniform": {"low", "high"},
-        "loguniform": {"low", "high"},
-        "normal": {"mean", "sd", "low", "high"},
-        "integers": {"low", "high"},
-        "choice": {"values"},
-    }[dist]
-    extra = sorted(keys - allowed - {"dist"})
-    if extra:
-        raise ParamError(
-            f"{where}: key {extra[0]!r} does not apply to dist = {dist!r}; expected some of {sorted(allowed)}"
-        )
-    if dist == "choice":
-        values = table.get("values")
-        if not isinstance(values, list) or not values:
-            raise ParamError(
-                f"{where} values: expected a non-empty array of values for dist = 'choice', got {values!r}"
-            )
-        return Axis(info.path, tuple(info.check(v, f"{where} values[{i}]") for i, v in enumerate(values)), dist)
-    if info.kind in (BOOL, STR):
-        raise ParamError(f"{where}: dist = {dist!r} needs a numeric parameter; use dist = 'choice' with 'values'")
-    if dist == "integers" and info.kind != INT:
-        raise ParamError(f"{where}: dist = 'integers' needs an integer parameter (such as noise.seed)")
-    if dist != "integers" and info.kind == INT:
-        raise ParamError(f"{where}: {info.path!r} is an integer; use dist = 'integers' or 'choice'")
-    if dist == "normal":
-        mean, sd = _number(table, "mean", where), _number(table, "sd", where)
-        assert mean is not None and sd is not None
-        if sd <= 0.0:
-            raise ParamError(f"{where} sd = {sd!r}: expected a number > 0")
-        low, high = _number(table, "low", where, False), _number(table, "high", where, False)
-        info.check(mean, f"{where} mean")
-    else:
-        low, high = _number(table, "low", where), _number(table, "high", where)
-        assert low is not None and high is not None
-        mean = sd = None
-    for k, v in (("low", low), ("high", high)):
-        if v is not None:
-            info.check(int(v) if info.kind == INT and v.is_integer() else v, f"{where} {k}")
-    if low is not None and high is not None and not low < high:
-        raise ParamError(f"{where}: expected low < high, got low = {low!r}, high = {high!r}")
-    if dist == "loguniform" and low is not None and low <= 0.0:
-        raise ParamError(f"{where} low = {low!r}: dist = 'loguniform' needs low > 0")
-    return Axis(info.path, (), dist, low, high, mean, sd)
-
-
-def _digest(obj: Any) -> str:
+def _digest(obj: object) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
 
 
@@ -391,54 +213,19 @@ def _parse(
     criteria = load(Criteria, doc.get("criteria", {}), "[criteria]")
     report = load(ReportSettings, doc.get("report", {}), "[report]")
     base0 = with_controller(_load_base(settings.base, base_dir), controller)
-
-    fixed_table = doc.get("fixed", {})
-    if not isinstance(fixed_table, Mapping):
-        raise ParamError(f"[fixed]: expected a table, got {type(fixed_table).__name__}")
-    fixed: dict[str, Any] = {}
-    for path, value in _flatten(fixed_table).items():
-        info = lookup(path, f"[fixed] {path}")
-        fixed[path] = info.check(value, f"[fixed] {path}")
-
-    axes_raw = doc.get("axis", [])
-    if not isinstance(axes_raw, list) or not axes_raw:
-        raise ParamError("missing [[axis]]: expected at least one [[axis]] table (param = ..., values = [...])")
+    fixed = _fixed(doc.get("fixed", {}))
     infos: dict[str, ParamInfo] = {}
-    axes: list[Axis] = []
-    for i, table in enumerate(axes_raw):
-        ax = _axis(table, f"[[axis]] #{i + 1}", infos)
-        if ax.param in (a.param for a in axes):
-            raise ParamError(f"[[axis]] #{i + 1}: {ax.param!r} is already an axis; expected each parameter once")
-        if ax.param in fixed:
-            raise ParamError(f"[[axis]] #{i + 1}: {ax.param!r} is also in [fixed]; expected it in one place")
-        axes.append(ax)
-    check_conflicts(set(fixed) | set(infos), "[fixed] and [[axis]]")
-    check_controller_paths(set(fixed) | set(infos), base0.controller.kind)
-    random_axes = [a for a in axes if a.random]
-    if settings.samples > 1 and not random_axes:
-        raise ParamError(
-            f"[sweep] samples = {settings.samples}: expected 1 when no [[axis]] has 'dist' (the runs would repeat)"
-        )
-    for path in (report.map_x, report.map_y):
-        if path and path not in infos:
-            raise ParamError(f"[report] {path!r}: expected one of the axes {list(infos)}")
-
+    axes = _axes(doc.get("axis", []), fixed, infos)
+    _check_combination(settings, report, base0, fixed, axes, infos)
     try:
         base = apply(base0, fixed)
     except ParamError as exc:
         raise ParamError(f"[fixed]: {exc}") from None
     _check_switches(base, set(fixed) | set(infos))
-
     n_grid = math.prod(len(a.values) for a in axes if not a.random)
     total = n_grid * settings.samples
     if total > MAX_RUNS:
         raise ParamError(f"the spec gives {total} runs; expected at most {MAX_RUNS}")
-    draws = {a.param: a.draw(settings.seed, settings.samples) for a in random_axes}
-    for a in random_axes:
-        info = infos[a.param]
-        for k, v in enumerate(draws[a.param]):
-            draws[a.param][k] = info.check(v, f"[[axis]] {a.param} draw {k} (dist = {a.dist!r})")
-
     dt = base.run.dt_s
     trace_every = 0 if settings.trace_hz == 0.0 else max(1, round(1.0 / (settings.trace_hz * dt)))
     common = {
@@ -447,12 +234,87 @@ def _parse(
         "criteria": dataclasses.asdict(criteria),
         "trace_every": trace_every,
     }
+    draws = _draws(settings, axes, infos)
+    runs = _runs(axes, settings.samples, draws, base, common, criteria, trace_every)
+    return SweepSpec(settings, criteria, report, tuple(fixed.items()), tuple(axes), base, runs, source, text)
+
+
+def _fixed(table: object) -> dict[str, Value]:
+    """The ``[fixed]`` table's values, checked, by parameter path."""
+    if not isinstance(table, Mapping):
+        raise ParamError(f"[fixed]: expected a table, got {type(table).__name__}")
+    fixed: dict[str, Value] = {}
+    for path, value in _flatten(table).items():
+        info = lookup(path, f"[fixed] {path}")
+        fixed[path] = info.check(value, f"[fixed] {path}")
+    return fixed
+
+
+def _axes(raw: object, fixed: Mapping[str, Value], infos: dict[str, ParamInfo]) -> list[Axis]:
+    """The ``[[axis]]`` tables, each parameter once and not also in ``[fixed]``."""
+    if not isinstance(raw, list) or not raw:
+        raise ParamError("missing [[axis]]: expected at least one [[axis]] table (param = ..., values = [...])")
+    axes: list[Axis] = []
+    for i, table in enumerate(raw):
+        ax = parse_axis(table, f"[[axis]] #{i + 1}", infos)
+        if ax.param in (a.param for a in axes):
+            raise ParamError(f"[[axis]] #{i + 1}: {ax.param!r} is already an axis; expected each parameter once")
+        if ax.param in fixed:
+            raise ParamError(f"[[axis]] #{i + 1}: {ax.param!r} is also in [fixed]; expected it in one place")
+        axes.append(ax)
+    return axes
+
+
+def _check_combination(
+    settings: SweepSettings,
+    report: ReportSettings,
+    base0: Scenario,
+    fixed: Mapping[str, Value],
+    axes: list[Axis],
+    infos: Mapping[str, ParamInfo],
+) -> None:
+    """Refuse what the sections allow alone but not together: conflicting paths, gains the controller has not,
+    repeated samples without a random axis, a map over a parameter that is not an axis."""
+    check_conflicts(set(fixed) | set(infos), "[fixed] and [[axis]]")
+    check_controller_paths(set(fixed) | set(infos), base0.controller.kind)
+    if settings.samples > 1 and not any(a.random for a in axes):
+        raise ParamError(
+            f"[sweep] samples = {settings.samples}: expected 1 when no [[axis]] has 'dist' (the runs would repeat)"
+        )
+    for path in (report.map_x, report.map_y):
+        if path and path not in infos:
+            raise ParamError(f"[report] {path!r}: expected one of the axes {list(infos)}")
+
+
+def _draws(settings: SweepSettings, axes: list[Axis], infos: Mapping[str, ParamInfo]) -> dict[str, list[Value]]:
+    """Each random axis's ``samples`` draws, checked against its parameter's range."""
+    draws: dict[str, list[Value]] = {}
+    for a in axes:
+        if a.random:
+            info = infos[a.param]
+            draws[a.param] = [
+                info.check(v, f"[[axis]] {a.param} draw {k} (dist = {a.dist!r})")
+                for k, v in enumerate(a.draw(settings.seed, settings.samples))
+            ]
+    return draws
+
+
+def _runs(
+    axes: list[Axis],
+    samples: int,
+    draws: Mapping[str, list[Value]],
+    base: Scenario,
+    common: Mapping[str, object],
+    criteria: Criteria,
+    trace_every: int,
+) -> tuple[RunTask, ...]:
+    """Every run: the grid axes' cartesian product, ``samples`` draws of the random axes at each point."""
     grid_order = [a for a in axes if not a.random]
     runs: list[RunTask] = []
     index = 0
     for point in itertools.product(*(a.values for a in grid_order)):
         gvals = dict(zip((a.param for a in grid_order), point))
-        for k in range(settings.samples):
+        for k in range(samples):
             vals = {a.param: (draws[a.param][k] if a.random else gvals[a.param]) for a in axes}
             try:
                 sc = apply(base, vals)
@@ -461,10 +323,10 @@ def _parse(
             run_id = f"{index:06d}-{_digest({**common, 'values': vals, 'index': index})[:12]}"
             runs.append(RunTask(index, run_id, k, tuple(vals.items()), sc, criteria, trace_every))
             index += 1
-    return SweepSpec(settings, criteria, report, tuple(fixed.items()), tuple(axes), base, tuple(runs), source, text)
+    return tuple(runs)
 
 
-def _show(vals: Mapping[str, Any]) -> str:
+def _show(vals: Mapping[str, Value]) -> str:
     return ", ".join(f"{k} = {v!r}" for k, v in vals.items())
 
 

@@ -26,10 +26,20 @@ import json
 import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any
 
 from missions.sweep.paths import BOOL, INT, STR, ParamInfo
-from missions.sweep.rows import HEAD_COLUMNS, METRIC_COLUMNS, Row, Trace, encode_trace
+from missions.sweep.rows import (
+    HEAD_COLUMNS,
+    METRIC_COLUMNS,
+    OUTCOME_COLUMNS,
+    TAIL_COLUMNS,
+    Cell,
+    RowError,
+    SweepRow,
+    Trace,
+    columns,
+    encode_trace,
+)
 
 RESULTS = "results.csv"
 TRACES = "traces.jsonl"
@@ -39,7 +49,7 @@ class ResultsError(RuntimeError):
     """A results folder cannot be used: another sweep's table, or an unreadable one."""
 
 
-def _cell(v: Any) -> str:
+def _cell(v: Cell) -> str:
     if v is None:
         return ""
     if isinstance(v, bool):
@@ -110,22 +120,22 @@ class ResultsTable:
         self._tfh = open(self.traces_path, "a", encoding="utf-8")
 
     @staticmethod
-    def _line(values: Iterable[Any]) -> str:
+    def _line(values: Iterable[Cell]) -> str:
         buf = io.StringIO()
         csv.writer(buf, lineterminator="\n").writerow([_cell(v) for v in values])
         return buf.getvalue()
 
-    def _write_line(self, values: Iterable[Any], path: Path) -> None:
+    def _write_line(self, values: Iterable[Cell], path: Path) -> None:
         with open(path, "w", encoding="utf-8", newline="") as fh:
             fh.write(self._line(values))
             fh.flush()
             os.fsync(fh.fileno())
 
-    def append(self, row: Row, trace: Trace | str | None = None) -> None:
+    def append(self, row: SweepRow, trace: Trace | str | None = None) -> None:
         """Write the run's trace, then its row (flushed and synced): the row commits the run."""
         self.append_many([(row, trace)])
 
-    def append_many(self, results: Sequence[tuple[Row, Trace | str | None]]) -> None:
+    def append_many(self, results: Sequence[tuple[SweepRow, Trace | str | None]]) -> None:
         """Write the runs' traces, then their rows, flushed and synced once: each row commits its run.
 
         A trace is a dict or its line already encoded (:func:`missions.sweep.rows.encode_trace`).
@@ -136,10 +146,14 @@ class ResultsTable:
         if traces:
             self._tfh.write("".join(traces))
             self._tfh.flush()
-        self._fh.write("".join(self._line(row.get(c) for c in self.columns) for row, _ in results))
+        lines = []
+        for row, _ in results:
+            cells = row.cells()
+            lines.append(self._line(cells.get(c) for c in self.columns))
+        self._fh.write("".join(lines))
         self._fh.flush()
         os.fsync(self._fh.fileno())
-        self.done.update(str(row["run_id"]) for row, _ in results)
+        self.done.update(row.run_id for row, _ in results)
 
     def close(self) -> None:
         self._fh.close()
@@ -173,7 +187,7 @@ class ResultsTable:
         self._fh = open(self.path, "a", encoding="utf-8", newline="")
 
 
-def _parse(value: str, kind: str) -> Any:
+def _parse(value: str, kind: str) -> Cell:
     if value == "":
         return None
     if kind == BOOL:
@@ -185,21 +199,40 @@ def _parse(value: str, kind: str) -> Any:
     return float(value)
 
 
-def read_results(out_dir: str | Path, params: dict[str, ParamInfo]) -> list[Row]:
-    """The rows of ``DIR/results.csv``, typed, in run order (one per run id)."""
+#: The kind of each column that is not a parameter's or a metric's (those are floats).
+_KINDS = {"run_id": STR, "index": INT, "sample": INT, "outcome": STR, "passed": BOOL, "failed": STR, "detail": STR}
+
+
+def _params_of(header: Sequence[str], path: Path) -> tuple[str, ...]:
+    """The varied parameters a results table's header names (between the head and the outcome columns)."""
+    n_fixed = len(OUTCOME_COLUMNS) + len(METRIC_COLUMNS) + len(TAIL_COLUMNS)
+    params = tuple(header[len(HEAD_COLUMNS) : len(header) - n_fixed])
+    if tuple(header) != columns(params):
+        raise ResultsError(f"{path}: its columns {list(header)} are not a results table's")
+    return params
+
+
+def read_results(out_dir: str | Path, params: dict[str, ParamInfo]) -> list[SweepRow]:
+    """The rows of ``DIR/results.csv``, typed, in run order (one per run id); ``params``: the kinds of the varied
+    parameters (a parameter not in it reads as a float)."""
     path = Path(out_dir) / RESULTS
     if not path.is_file():
         raise ResultsError(f"{path}: no results table (run the sweep first)")
-    kinds = {"run_id": STR, "index": INT, "sample": INT, "outcome": STR, "passed": BOOL, "failed": STR, "detail": STR}
+    kinds = dict(_KINDS)
     kinds.update({p: info.kind for p, info in params.items()})
-    rows: dict[str, Row] = {}
+    rows: dict[str, SweepRow] = {}
     with open(path, encoding="utf-8", newline="") as fh:
-        for rec in csv.DictReader(fh):
+        reader = csv.DictReader(fh)
+        varied = _params_of(reader.fieldnames or (), path)
+        for rec in reader:
             if None in rec or any(v is None for v in rec.values()):
                 continue  # a torn last line not yet repaired
-            row = {k: _parse(v, kinds.get(k, "float")) for k, v in rec.items()}
-            rows[str(row["run_id"])] = row
-    return sorted(rows.values(), key=lambda r: str(r["run_id"]))
+            try:
+                row = SweepRow.from_cells({k: _parse(v, kinds.get(k, "float")) for k, v in rec.items()}, varied)
+            except (RowError, ValueError) as exc:
+                raise ResultsError(f"{path}: line {reader.line_num}: {exc}") from None
+            rows[row.run_id] = row
+    return sorted(rows.values(), key=lambda r: r.run_id)
 
 
 def read_traces(out_dir: str | Path, run_ids: set[str] | None = None) -> dict[str, Trace]:

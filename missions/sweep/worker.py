@@ -86,11 +86,13 @@ def run_one(task: RunTask) -> RunResult:
         return failed_row(task, exc), None
     tab = record.table
     rows = int(tab.shape[0])
+    metrics = compute_metrics(record)
     row = make_row(
         task,
         record.outcome,
         record.detail,
-        compute_metrics(record),
+        metrics.core,
+        metrics.table.judge if metrics.table is not None else None,
         rows,
         float(tab[-1, 0]) if rows else 0.0,
         _runaway(record, task.criteria.diverged_error_m),
