@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from dscquad.log_schema import COLUMNS
+from dscquad.types import RunOutcome
 from missions.compare.measures import Measures, measure, rms_step_change
 from missions.compare.robustness import SweepOutcome, run_robustness
 from missions.compare.verdicts import all_verdicts, verdict_noise
@@ -30,7 +31,7 @@ def _run(n: int = 2001, dt: float = 0.002) -> ScenarioRun:
     data["x"] = np.full(n, 0.01)
     data["theta_d"] = np.where(np.arange(n) % 2 == 0, 0.0, math.radians(1.0))  # +-1 deg every step
     data["omega1"] = np.arange(n) * 2.0  # +2 rad/s every step
-    return ScenarioRun("nominal", "nominal", outcome="completed", data=data, metrics={})
+    return ScenarioRun("nominal", "nominal", outcome=RunOutcome.COMPLETED, data=data, metrics={})
 
 
 def test_measures_are_the_integrals_and_step_changes_they_say() -> None:

@@ -162,12 +162,14 @@ def test_the_motor_lag_rung_is_a_19_hz_limit_cycle_and_the_ideal_rung_is_not():
 
 
 def test_the_replay_flight_checks_judge_every_run_and_leave_a_failed_run_unjudged():
+    from dscquad.types import RunOutcome
     from missions.replay.claims import FLIGHT_CHECK_HEADERS, flight_test_checks
-    from missions.replay.runs import ScenarioRun
+    from missions.replay.runs import NotFlown, ScenarioRun
 
     rec = run_in_process(load_scenario("nominal"))
-    ok = ScenarioRun("nominal", "nominal", rec.scenario, "completed", data={c: rec.column(c) for c in rec.columns})
-    bad = ScenarioRun("noise", "noise", outcome="error", detail="boom")
+    data = {c: rec.column(c) for c in rec.columns}
+    ok = ScenarioRun("nominal", "nominal", rec.scenario, RunOutcome.COMPLETED, data=data)
+    bad = ScenarioRun("noise", "noise", outcome=NotFlown.ERROR, detail="boom")
     good, failed = flight_test_checks([ok, bad])
     assert good.verdict is not None and good.verdict.holds and good.row()[1] == "holds"
     assert len(good.row()) == len(FLIGHT_CHECK_HEADERS)

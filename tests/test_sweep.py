@@ -119,6 +119,7 @@ def test_derived_parameters_apply() -> None:
         (("scenario.duration_s = 4.0", "scenario.duration_s = -4.0"), ["duration_s", "expected a number in"]),
         (("low = 0\n", "low = 2000\n"), ["low < high", "low = 2000"]),
         (("[fixed]", "[fixd]"), ["unknown section [fixd]", "expected some of"]),
+        (("seed = 3", 'seed = 3\nengine = "gpu"'), ["[sweep] engine", "'gpu'", "expected one of", "'scalar'"]),
     ],
 )
 def test_bad_spec_is_refused_naming_the_key(tmp_path: Path, change: tuple[str, str], needles: list[str]) -> None:

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.control.registry import declaration_of, label
+from dscquad.types import RunOutcome
 from missions.compare.flights import Flight
 from missions.compare.robustness import SweepOutcome
 from missions.metrics import WINDOW_START_S
@@ -132,7 +133,7 @@ def robustness(sweeps: Sequence[SweepOutcome], out_dir: Path) -> str:
             c = color(s.controller, kinds)
             y = np.maximum(np.nan_to_num(np.array(s.max_xy_m), nan=1e3), _FLOOR_M)
             ax.semilogy(s.values, y, "-o", color=c, markersize=4, linewidth=1.1, label=label(s.controller))
-            bad = [i for i, o in enumerate(s.outcomes) if o != "completed"]
+            bad = [i for i, o in enumerate(s.outcomes) if o is not RunOutcome.COMPLETED]
             if bad:
                 ax.semilogy([s.values[i] for i in bad], [y[i] for i in bad], "x", color=c, markersize=9)
         crit = next(s.criterion_m for s in done if s.spec == name)

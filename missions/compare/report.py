@@ -444,7 +444,8 @@ def write_report(
             {
                 "spec": s.spec, "controller": s.controller, "param": s.param, "values": s.values,
                 "max_xy_m": [None if not math.isfinite(e) else e for e in s.max_xy_m], "passed": s.passed,
-                "outcomes": s.outcomes, "margin": s.margin_text(), "command": s.command, "error": s.error,
+                "outcomes": [o.value for o in s.outcomes], "margin": s.margin_text(), "command": s.command,
+                "error": s.error,
             }
             for s in sweeps
         ],

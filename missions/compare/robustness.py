@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from autopilot.control.registry import label
+from dscquad.types import RunOutcome
 from missions.sweep.execute import run_sweep
 from missions.sweep.report import Margin, margin, pass_rule
 from missions.sweep.spec import load_spec
@@ -42,7 +43,7 @@ class SweepOutcome:
     command: str
     values: list[float] = field(default_factory=list)
     max_xy_m: list[float] = field(default_factory=list)
-    outcomes: list[str] = field(default_factory=list)
+    outcomes: list[RunOutcome] = field(default_factory=list)
     passed: list[bool] = field(default_factory=list)
     failed: list[str] = field(default_factory=list)
     """The failed criteria of each point ('' when it passed)."""
@@ -89,7 +90,7 @@ def run_robustness(
             rows.sort(key=lambda r: float(r[res.param]))
             res.values = [float(r[res.param]) for r in rows]
             res.max_xy_m = [math.nan if r["max_xy_m"] is None else float(r["max_xy_m"]) for r in rows]
-            res.outcomes = [str(r["outcome"]) for r in rows]
+            res.outcomes = [r.outcome for r in rows]
             res.passed = [bool(r["passed"]) for r in rows]
             res.failed = [str(r.get("failed") or "") for r in rows]
             res.margin = margin(spec, rows, res.param, lambda r: bool(r["passed"]))

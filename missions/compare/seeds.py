@@ -21,6 +21,7 @@ import numpy as np
 from scipy import stats
 
 from missions.compare.measures import Measures
+from missions.judge.criteria import Criterion
 
 #: The sensors whose streams a seed moves, and sitl's default seed of each (sitl/imu.py, gnss.py, mocap.py,
 #: barometer.py, magnetometer.py).
@@ -108,7 +109,7 @@ def summarize(measures: Sequence[Measures], controller: str, scenario: str) -> S
     held, fails, example = 0, Counter[str](), ""
     for m in ms:
         if not m.ok or m.verdict is None:
-            fails["completed"] += 1
+            fails[Criterion.COMPLETED.value] += 1
             example = example or f"seed {m.seed}: did not complete ({m.why})"
             continue
         if m.verdict.holds:

@@ -404,7 +404,7 @@ def flight_test_checks(runs: Sequence[ScenarioRun], bounds: Bounds | None = None
     out = []
     for r in runs:
         if not r.ok or r.scenario is None:
-            out.append(FlightCheck(r.key, None, r.why() or r.outcome))
+            out.append(FlightCheck(r.key, None, r.why() or r.outcome.value))
             continue
         out.append(FlightCheck(r.key, judge_run(r, bounds_for(r.scenario, bounds))))
     return out

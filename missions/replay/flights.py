@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 
 from dscquad.parameters import ParamError
-from dscquad.types import SensorLevel
+from dscquad.types import RunOutcome, SensorLevel
 from missions.replay.report import Report, build_report
-from missions.replay.runs import PAPER_ORDER, ReplaySettings, ScenarioRun, inspect_tlog
+from missions.replay.runs import PAPER_ORDER, NotFlown, ReplaySettings, ScenarioRun, inspect_tlog
 from missions.runner import RunRecord, run_in_process, write_outputs
 from missions.scenario import Scenario, builtin_names, load_scenario, resolve, with_controller
 from missions.ulog.run_log import ULOG_NAME, write_run_ulog
@@ -115,7 +115,7 @@ def run_scenario(
     try:
         scenario = with_controller(load_scenario(source), controller).with_level(level)
     except ParamError as exc:
-        run.outcome, run.detail = "invalid", str(exc)
+        run.outcome, run.detail = NotFlown.INVALID, str(exc)
     else:
         run.scenario = scenario
         record: RunRecord | None = None
@@ -123,11 +123,11 @@ def run_scenario(
         try:
             record = transport.run(scenario, tlog_path)
         except Exception as exc:  # noqa: BLE001 - a crashed run is reported, the replay goes on
-            run.outcome, run.detail = "error", f"{type(exc).__name__}: {exc}"
+            run.outcome, run.detail = NotFlown.ERROR, f"{type(exc).__name__}: {exc}"
             (run_dir / "traceback.txt").write_text(traceback.format_exc(), encoding="utf-8")
         if record is not None:
             run.scenario = record.scenario  # what was actually flown
-            run.outcome, run.detail = record.outcome.value, record.detail
+            run.outcome, run.detail = record.outcome, record.detail
             table = record.table
             columns = record.columns
             if table.ndim != 2 or table.shape[1] != len(columns):
@@ -142,7 +142,7 @@ def run_scenario(
                 run.tlog = inspect_tlog(tlog_path)
                 if run.tlog.error:
                     run.problems.append(run.tlog.error)
-            record.extra = {**record.extra, "replay_status": "completed" if run.ok else "failed"}
+            record.extra = {**record.extra, "replay_status": RunOutcome.COMPLETED.value if run.ok else "failed"}
             try:
                 run.metrics = write_outputs(record, run_dir)
                 write_run_ulog(record, run_dir / ULOG_NAME)  # an extra file: the CSVs are unchanged

@@ -31,7 +31,6 @@ t >= 3 s above 1 % of the reference's peak-to-peak, or a diverged run.
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 import shutil
@@ -95,14 +94,6 @@ class Ladder:
         return out
 
 
-def _float(text: str) -> float | None:
-    try:
-        v = float(text)
-    except ValueError:
-        return None
-    return v if math.isfinite(v) else None
-
-
 def _tau_spec(name: str, scenario_rel: str, n: int, bounds: Bounds) -> str:
     lo, hi = TAU_RANGE_S
     return (
@@ -138,23 +129,23 @@ def _fly_twin(doc: dict[str, Any], res: RungResult) -> Twin | None:
 def _run_tau_sweep(spec_path: Path, out_dir: Path, progress: bool, executor: Any) -> TauSweep:
     from missions.sweep.execute import run_sweep
     from missions.sweep.spec import load_spec
+    from missions.sweep.store import read_results
 
     result = TauSweep(spec_path=str(spec_path))
     try:
         spec = load_spec(spec_path)
         run_sweep(spec, out_dir, progress=progress, executor=executor)
-        with open(out_dir / "results.csv", encoding="utf-8", newline="") as fh:
-            for row in csv.DictReader(fh):
-                tau = _float(row["gains.tau_s"])
-                if tau is None:
-                    continue
-                result.taus.append(tau)
-                result.max_xy_m.append(_float(row["max_xy_m"]))
-                rx, ry = _float(row["rms_x_m"]), _float(row["rms_y_m"])
-                result.rms_xy_m.append(math.hypot(rx, ry) if rx is not None and ry is not None else None)
-                result.outcomes.append(row["outcome"])
-                result.passed.append(row["passed"] == "true")
-                result.failed.append(row.get("failed") or "")
+        for row in read_results(out_dir, {p: spec.info(p) for p in spec.params}):
+            tau = row.param("gains.tau_s")
+            if not isinstance(tau, float):
+                continue
+            result.taus.append(tau)
+            result.max_xy_m.append(row.metrics.max_xy_m)
+            rx, ry = row.metrics.rms_x_m, row.metrics.rms_y_m
+            result.rms_xy_m.append(math.hypot(rx, ry) if rx is not None and ry is not None else None)
+            result.outcomes.append(row.outcome)
+            result.passed.append(row.passed)
+            result.failed.append("; ".join(c.value for c in row.failed))
     except Exception as exc:  # noqa: BLE001 - a failed sweep is reported; the ladder's runs stand
         result.error = f"{type(exc).__name__}: {exc}"
     return result

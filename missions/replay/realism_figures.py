@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from dscquad.types import RunOutcome
 from missions.metrics import WINDOW_START_S
 from missions.replay.realism_rungs import SWEEP_DIVERGED_M, RungResult
 from missions.report import legend_above, new_figure, save_figure
@@ -91,7 +92,8 @@ def _fig_tau(results: Sequence[RungResult], out: Path) -> str:
             s = r.sweep
             if s is None or not s.taus:
                 continue
-            pts = [(t, m) for t, m, o in zip(s.taus, s.max_xy_m, s.outcomes) if m is not None and o == "completed"]
+            done = zip(s.taus, s.max_xy_m, s.outcomes)
+            pts = [(t, m) for t, m, o in done if m is not None and o is RunOutcome.COMPLETED]
             if pts:
                 ts, ms = zip(*pts)
                 ax.loglog(
@@ -103,7 +105,7 @@ def _fig_tau(results: Sequence[RungResult], out: Path) -> str:
                     linewidth=0.9,
                     label=f"{r.rung.key}: {r.rung.title}",
                 )
-            bad = [t for t, o in zip(s.taus, s.outcomes) if o != "completed"]
+            bad = [t for t, o in zip(s.taus, s.outcomes) if o is not RunOutcome.COMPLETED]
             if bad:
                 ax.plot(bad, [SWEEP_DIVERGED_M] * len(bad), "x", color=_COLORS[r.rung.key], markersize=6)
         thr = rs[0].threshold_m

@@ -7,6 +7,7 @@ from collections import Counter
 from collections.abc import Sequence
 from typing import Any
 
+from dscquad.types import RunOutcome
 from missions.metrics import WINDOW_START_S
 from missions.replay.claims import NEAR_PERFECT_FRACTION
 from missions.replay.realism_rungs import REALISM_DIR, RUNGS, TAU_RANGE_S, RungResult, TauSweep
@@ -72,7 +73,7 @@ def _sweep_finding(s: TauSweep) -> str:
         return f" Tau sweep failed: {s.error}."
     b_tau = s.best()
     lo, hi = TAU_RANGE_S
-    n_bad = sum(o != "completed" for o in s.outcomes)
+    n_bad = sum(o is not RunOutcome.COMPLETED for o in s.outcomes)
     passing = s.passing()
     if b_tau is None:
         text = f" No tau in [{lo:g}, {hi:g}] s completed."
@@ -227,7 +228,7 @@ def report_blocks(
                 f"{_num(math.degrees(lag['theta']) if lag.get('theta') is not None else None)} / "
                 f"{_num(math.degrees(lag['phi']) if lag.get('phi') is not None else None)}",
                 "-" if b_tau is None else f"{b_tau[0]:.3g} s ({b_tau[1]:.3g} m)",
-                r.run.outcome,
+                r.run.outcome.value,
             ]
         )
     b.append(

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from dscquad.types import RunOutcome
 from missions.judge import Bounds, Verdict, bounds_for
 from missions.metrics import WINDOW_START_S
 from missions.replay.runs import ScenarioRun
@@ -141,7 +142,7 @@ class TauSweep:
     taus: list[float] = field(default_factory=list)
     max_xy_m: list[float | None] = field(default_factory=list)
     rms_xy_m: list[float | None] = field(default_factory=list)
-    outcomes: list[str] = field(default_factory=list)
+    outcomes: list[RunOutcome] = field(default_factory=list)
     passed: list[bool] = field(default_factory=list)
     """Whether the run passed every criterion of the judge under the rung's bounds (the spec's [criteria])."""
     failed: list[str] = field(default_factory=list)
@@ -157,7 +158,7 @@ class TauSweep:
         done = [
             (m, r, t, p)
             for t, m, r, o, p in zip(self.taus, self.max_xy_m, self.rms_xy_m, self.outcomes, self.passed)
-            if o == "completed" and m is not None and r is not None
+            if o is RunOutcome.COMPLETED and m is not None and r is not None
         ]
         cands = [(m, r, t) for m, r, t, p in done if p] or [(m, r, t) for m, r, t, _ in done]
         if not cands:

@@ -8,12 +8,14 @@ pymavlink does.
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from dscquad.types import RunOutcome
 from missions.scenario import Scenario
 
 # --- the scenarios the paper's figures and claims are made of (missions/scenarios/*.toml) -------------
@@ -39,6 +41,16 @@ class TlogInfo:
     error: str = ""
 
 
+class NotFlown(enum.Enum):
+    """Why a replay's scenario has no run outcome."""
+
+    NOT_RUN = "not run"
+    INVALID = "invalid"
+    """The scenario did not load."""
+    ERROR = "error"
+    """The run raised an exception."""
+
+
 @dataclass
 class ScenarioRun:
     """One scenario of a replay, whatever became of it."""
@@ -47,8 +59,7 @@ class ScenarioRun:
     """The run's folder name under the output folder."""
     source: str
     scenario: Scenario | None = None
-    outcome: str = "not run"
-    """A :class:`dscquad.types.RunOutcome` value, or ``error`` (an exception) / ``invalid`` (a bad scenario)."""
+    outcome: RunOutcome | NotFlown = NotFlown.NOT_RUN
     detail: str = ""
     data: dict[str, np.ndarray] | None = None
     metrics: dict[str, Any] | None = None
@@ -60,14 +71,14 @@ class ScenarioRun:
 
     @property
     def ok(self) -> bool:
-        return self.outcome == "completed" and not self.problems and self.data is not None
+        return self.outcome is RunOutcome.COMPLETED and not self.problems and self.data is not None
 
     @property
     def status(self) -> str:
-        return "completed" if self.ok else "FAILED"
+        return RunOutcome.COMPLETED.value if self.ok else "FAILED"
 
     def why(self) -> str:
-        parts = [] if self.outcome == "completed" else [f"{self.outcome}: {self.detail}".rstrip(": ")]
+        parts = [] if self.outcome is RunOutcome.COMPLETED else [f"{self.outcome.value}: {self.detail}".rstrip(": ")]
         return "; ".join(parts + self.problems)
 
     def col(self, name: str) -> np.ndarray:

@@ -21,7 +21,6 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from dscquad.parameters import ParamError, load, param
 from dscquad.tomlfile import TomlFileError, parse_toml, read_toml
@@ -170,8 +169,8 @@ class SweepSpec:
 # -- loading ------------------------------------------------------------------------------------------------------
 
 
-def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
+def _flatten(table: Mapping[str, object], prefix: str = "") -> dict[str, object]:
+    out: dict[str, object] = {}
     for k, v in table.items():
         key = f"{prefix}{k}"
         if isinstance(v, Mapping):
@@ -186,7 +185,7 @@ def _digest(obj: object) -> str:
 
 
 def parse_spec(
-    doc: Mapping[str, Any], source: str, text: str = "", base_dir: Path | None = None, controller: str | None = None
+    doc: Mapping[str, object], source: str, text: str = "", base_dir: Path | None = None, controller: str | None = None
 ) -> SweepSpec:
     """Validate a parsed TOML document into a SweepSpec (with all its runs).
 
@@ -202,7 +201,7 @@ def parse_spec(
 
 
 def _parse(
-    doc: Mapping[str, Any], source: str, text: str, base_dir: Path | None, controller: str | None = None
+    doc: Mapping[str, object], source: str, text: str, base_dir: Path | None, controller: str | None = None
 ) -> SweepSpec:
     unknown = sorted(set(doc) - set(_SECTIONS))
     if unknown:
