@@ -126,3 +126,11 @@ def test_a_sweep_row_is_frozen() -> None:
     assert isinstance(row, SweepRow)
     with pytest.raises(AttributeError):
         row.passed = True  # type: ignore[misc]
+
+
+def test_a_rows_cell_accessor_gives_every_cell_of_the_table() -> None:
+    spec = loads_spec(SPEC, "typed")
+    row = run_one(spec.runs[3])[0]
+    assert {c: row[c] for c in columns(spec.params)} == row.cells()
+    with pytest.raises(KeyError):
+        row["no such column"]

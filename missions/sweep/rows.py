@@ -13,11 +13,12 @@ of results.csv through :meth:`SweepRow.cells` and comes back through
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 from dscquad.types import RunOutcome
 from missions.judge.criteria import Criterion
@@ -29,6 +30,7 @@ from missions.sweep.spec import Criteria, RunTask
 ParamValue = Value
 #: A cell of results.csv, typed (None: empty).
 Cell = ParamValue | None
+_T = TypeVar("_T")
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,6 +73,10 @@ TAIL_COLUMNS = ("failed", "detail")
 """``failed``: the judge's criteria (missions.judge.Criterion values) the run failed, ``; ``-separated."""
 #: Series of a stored trajectory (position and tracking error).
 TRACE_SERIES = ("x", "y", "z", "ex", "ey", "ez")
+
+
+_PLAIN_COLUMNS = frozenset(("run_id", "index", "sample", "passed", "t_end_s", "detail"))
+_METRIC_SET = frozenset(METRIC_COLUMNS)
 
 
 class RowError(ValueError):
@@ -119,11 +125,7 @@ class SweepRow:
         """The row of results.csv's typed cells (:meth:`cells` read back); RowError naming a cell of the wrong
         kind."""
 
-        def need(column: str, kind: type[object]) -> Any:
-            v = cells.get(column)
-            if not isinstance(v, kind):
-                raise RowError(f"column {column!r}: expected {kind.__name__}, got {v!r}")
-            return v
+        need = functools.partial(_cell_of, cells)
 
         def number(column: str) -> Number:
             v = cells.get(column)
@@ -153,16 +155,39 @@ class SweepRow:
             detail=str(cells.get("detail") or ""),
         )
 
+    def cell(self, column: str) -> Cell:
+        """One cell of :meth:`cells` (KeyError: not a column of this row's table)."""
+        if column == "outcome":
+            return self.outcome.value
+        if column == "failed":
+            return "; ".join(c.value for c in self.failed)
+        if column in _PLAIN_COLUMNS:
+            v: Cell = getattr(self, column)
+            return v
+        if column in _METRIC_SET:
+            return self.metrics.value(column)
+        for k, v in self.values:
+            if k == column:
+                return v
+        raise KeyError(column)
+
     # A cell by column name, as the table holds it (outcome and failed as their strings): for code that reads
     # rows as table records (the reports).  New code reads the typed fields.
     def __getitem__(self, column: str) -> Any:
-        cells = self.cells()
-        if column not in cells:
-            raise KeyError(column)
-        return cells[column]
+        return self.cell(column)
 
     def get(self, column: str, default: Cell = None) -> Any:
-        return self.cells().get(column, default)
+        try:
+            return self.cell(column)
+        except KeyError:
+            return default
+
+
+def _cell_of(cells: Mapping[str, Cell], column: str, kind: type[_T]) -> _T:
+    v = cells.get(column)
+    if not isinstance(v, kind):
+        raise RowError(f"column {column!r}: expected {kind.__name__}, got {v!r}")
+    return v
 
 
 Trace = dict[str, Any]
