@@ -4,9 +4,10 @@ A batch is :class:`sitl.batch.BatchSimulator` (N plants, wind, sensor noise)
 driven by :class:`autopilot.control.dsc_batch.DscBatchController` (N copies of
 the cascade), in the loop of :func:`missions.runner.run_in_process`: observe,
 reference, control, advance.  Both twins give the scalar cores' bits, so a run
-flies exactly as it does on the scalar path; the metrics of
-:func:`missions.metrics.compute_metrics` are computed online, step by step,
-without storing the series:
+flies exactly as it does on the scalar path; the sums, maxima and counts the
+metrics are formed from (:class:`missions.metrics.Reductions`) are kept online,
+step by step, without storing the series, and :func:`missions.metrics.core_metrics`
+(the scalar path's formulas) turns them into the metrics:
 
 * max, RMS and mean |e| per axis and the max yaw error over [3 s, end]: running
   maxima and sums (the sums are added in time order where numpy adds pairwise,
@@ -136,7 +137,7 @@ def group_tasks(tasks: Sequence[RunTask]) -> list[Group]:
 
 
 class _Metrics:
-    """compute_metrics online: running maxima, sums and counts per vehicle, (k, N) arrays."""
+    """The metrics' reductions online: running maxima, sums and counts per vehicle, (k, N) arrays."""
 
     def __init__(self, tasks: Sequence[RunTask], steps: int, window_step: int) -> None:
         n = len(tasks)
