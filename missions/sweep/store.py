@@ -27,7 +27,8 @@ import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from missions.sweep.paths import BOOL, INT, STR, ParamInfo
+from dscquad.parameters import ValueKind
+from missions.sweep.paths import BOOL, FLOAT, INT, STR, ParamInfo
 from missions.sweep.rows import (
     HEAD_COLUMNS,
     METRIC_COLUMNS,
@@ -187,7 +188,7 @@ class ResultsTable:
         self._fh = open(self.path, "a", encoding="utf-8", newline="")
 
 
-def _parse(value: str, kind: str) -> Cell:
+def _parse(value: str, kind: ValueKind) -> Cell:
     if value == "":
         return None
     if kind == BOOL:
@@ -228,7 +229,7 @@ def read_results(out_dir: str | Path, params: dict[str, ParamInfo]) -> list[Swee
             if None in rec or any(v is None for v in rec.values()):
                 continue  # a torn last line not yet repaired
             try:
-                row = SweepRow.from_cells({k: _parse(v, kinds.get(k, "float")) for k, v in rec.items()}, varied)
+                row = SweepRow.from_cells({k: _parse(v, kinds.get(k, FLOAT)) for k, v in rec.items()}, varied)
             except (RowError, ValueError) as exc:
                 raise ResultsError(f"{path}: line {reader.line_num}: {exc}") from None
             rows[row.run_id] = row
