@@ -94,8 +94,8 @@ def plot_errors(spec: SweepSpec, rows: Sequence[Row], path: Path) -> None:
         ax.set_title(f"cumulative: {share:.0%} of completed runs within {thr:g} m")
     ax.set_xlabel("max(|e_X|, |e_Y|), m")
     ax.set_ylabel("fraction of runs")
-    n_div = sum(outcome(r) == DIVERGED for r in rows)
-    n_fail = sum(outcome(r) == FAILED for r in rows)
+    n_div = sum(outcome(r) is DIVERGED for r in rows)
+    n_fail = sum(outcome(r) is FAILED for r in rows)
     fig.suptitle(f"{spec.name}: tracking errors of {len(done)} completed runs ({n_div} diverged, {n_fail} failed)")
     fig.savefig(path)
 
@@ -234,7 +234,9 @@ def plot_tau(spec: SweepSpec, rows: Sequence[Row], p: str, stable: Margin, path:
     thr, bound = spec.criteria.pass_max_error_xy_m, spec.criteria.diverged_error_m
     by: dict[float, list[Row]] = {}
     for r in rows:
-        by.setdefault(float(value(r, p)), []).append(r)
+        v = value(r, p)
+        assert v is not None  # p is an axis: every row has its value
+        by.setdefault(float(v), []).append(r)
     taus = np.array(sorted(by))
     fig = _figure(9, 5.5)
     ax = fig.subplots()

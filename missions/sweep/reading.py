@@ -6,52 +6,50 @@ never indexes one itself, so a change of the row's type changes this module.
 
 from __future__ import annotations
 
-from typing import Any
+from dscquad.types import RunOutcome
+from missions.sweep.rows import ParamValue, Row
 
-from missions.sweep.rows import Row
-
-COMPLETED = "completed"
-DIVERGED = "diverged"
-FAILED = "failed"
+COMPLETED = RunOutcome.COMPLETED
+DIVERGED = RunOutcome.DIVERGED
+FAILED = RunOutcome.FAILED
 #: The outcomes the report counts, in its table's order.
 OUTCOMES = (COMPLETED, DIVERGED, FAILED)
 
 
 def run_id(r: Row) -> str:
-    return str(r["run_id"])
+    return r.run_id
 
 
-def outcome(r: Row) -> str:
+def outcome(r: Row) -> RunOutcome:
     """How the run ended: one of :data:`OUTCOMES`."""
-    return str(r["outcome"])
+    return r.outcome
 
 
 def completed(r: Row) -> bool:
     """The run flew to its end (it may still fail the pass criteria)."""
-    return outcome(r) == COMPLETED
+    return r.completed
 
 
 def passed(r: Row) -> bool:
     """The run completed and met every pass criterion of the spec."""
-    return bool(r["passed"])
+    return r.passed
 
 
-def value(r: Row, path: str) -> Any:
+def value(r: Row, path: str) -> ParamValue | None:
     """The run's value of the swept parameter ``path`` (None when the row has none)."""
-    return r.get(path)
+    return r.param(path)
 
 
 def metric(r: Row, name: str) -> float | None:
     """One of the row's metric columns (missions.sweep.rows.METRIC_COLUMNS), None when not measured."""
-    v = r.get(name)
-    return None if v is None else float(v)
+    return r.metric(name)
 
 
 def failed_criteria(r: Row) -> list[str]:
     """The judge's criteria the run failed (missions.judge.Criterion values)."""
-    return [c for c in str(r.get("failed") or "").split("; ") if c]
+    return [c.value for c in r.failed]
 
 
 def detail(r: Row) -> str:
     """Why the run ended as it did, in words."""
-    return str(r["detail"])
+    return r.detail

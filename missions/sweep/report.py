@@ -78,7 +78,7 @@ def _header(spec: SweepSpec, rows: Sequence[Row]) -> list[Block]:
     )
     b.append(
         Table(
-            ["runs in spec", "in table", *OUTCOMES, "passed"],
+            ["runs in spec", "in table", *(o.value for o in OUTCOMES), "passed"],
             [[str(len(spec.runs)), str(len(rows)), *(str(count[k]) for k in OUTCOMES), str(sum(map(passed, rows)))]],
         )
     )
@@ -234,7 +234,7 @@ def _bad(spec: SweepSpec, rows: Sequence[Row]) -> list[Block]:
     items = []
     for r in bad:
         vals = ", ".join(f"{p} = {_fmt(value(r, p))}" for p in spec.params)
-        items.append(f"{run_id(r)} ({vals}): {outcome(r)}: {detail(r)}")
+        items.append(f"{run_id(r)} ({vals}): {outcome(r).value}: {detail(r)}")
     return [Heading(2, "Diverged and failed runs (first 10)"), BulletList(items)]
 
 
