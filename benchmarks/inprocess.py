@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 
 from missions.build import flight_core, simulator
 from missions.runner import run_in_process
 from missions.scenario import load_scenario
 
 
-def best_of(repeat: int, fn) -> float:
+def best_of(repeat: int, fn: Callable[[], object]) -> float:
     best = float("inf")
     for _ in range(repeat):
         t0 = time.perf_counter()

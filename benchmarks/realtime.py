@@ -34,7 +34,8 @@ def machine_floor(seconds: float, dt: float) -> np.ndarray:
         nxt += dt
         sleep_until(nxt)
         late.append(time.perf_counter() - nxt)
-    return np.asarray(late) * 1e3
+    late_ms: np.ndarray = np.asarray(late) * 1e3
+    return late_ms
 
 
 def main() -> None:

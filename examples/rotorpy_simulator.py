@@ -101,7 +101,7 @@ def fly_once(args: argparse.Namespace, PX4Multirotor: Any, quad_params: dict, np
     late = 0
     original = vehicle._fetch_latest_px4_control
 
-    def counted(blocking: bool = True):  # the same call, counted: None is RotorPy's zero-motor step
+    def counted(blocking: bool = True) -> Any:  # the same call, counted: None is RotorPy's zero-motor step
         nonlocal late
         got = original(blocking)
         if got is None:

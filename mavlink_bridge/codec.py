@@ -50,7 +50,8 @@ class CodecError(ValueError):
 
 def f32(x: float) -> float:
     """Round a float to float32 and back, as the wire does."""
-    return _F32.unpack(_F32.pack(x))[0]
+    value: float = _F32.unpack(_F32.pack(x))[0]
+    return value
 
 
 def quaternion_to_euler(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:

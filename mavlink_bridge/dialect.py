@@ -334,7 +334,7 @@ class Dialect:
 
     def result_code(self, result: Result) -> int:
         """The MAV_RESULT for a vehicle's result."""
-        return RESULTS[result]
+        return int(RESULTS[result])
 
     def arm_refusal(self, vehicle: Vehicle) -> str:
         """Why this dialect refuses arming where the vehicle would not ("" : no reason)."""

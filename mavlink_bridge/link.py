@@ -179,7 +179,8 @@ class UdpLink:
         self.close()
 
     def pack(self, msg: mavlink.MAVLink_message) -> bytes:
-        return msg.pack(self._mav)
+        frame: bytes = msg.pack(self._mav)
+        return frame
 
     def send_bytes(self, data: bytes, addresses: list[Address] | tuple[Address, ...]) -> None:
         for addr in addresses:
@@ -195,7 +196,7 @@ class UdpLink:
             self._tlog.write(self.tlog_time_us.to_bytes(8, "big") + data)
 
     def send(self, msg: mavlink.MAVLink_message, *addresses: Address) -> bytes:
-        data = msg.pack(self._mav)
+        data: bytes = msg.pack(self._mav)
         self.send_bytes(data, addresses)
         return data
 

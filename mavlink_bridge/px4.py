@@ -112,7 +112,7 @@ def base_mode(mode: FlightMode, armed: bool) -> int:
     else:
         flags |= mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
         flags |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED
-    return flags
+    return int(flags)
 
 
 #: PX4 v1.15.4, an official release: ``major << 24 | minor << 16 | patch << 8 | FIRMWARE_VERSION_TYPE``,

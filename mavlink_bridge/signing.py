@@ -65,7 +65,7 @@ def vehicle_key(key: bytes, sysid: int) -> bytes:
 
 def refuse_unsigned(mav: mavlink.MAVLink, msg_id: int) -> bool:
     """With signing on, only RADIO_STATUS may come unsigned (the MAVLink signing guide)."""
-    return msg_id == M.MAVLINK_MSG_ID_RADIO_STATUS
+    return bool(msg_id == M.MAVLINK_MSG_ID_RADIO_STATUS)
 
 
 #: A new stream's first timestamp may be this far behind ours (10 us units: one minute), the signing guide's rule.

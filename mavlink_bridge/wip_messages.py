@@ -48,7 +48,8 @@ class ProtocolVersionMessage(mavlink.MAVLink_message):
         payload = PROTOCOL_VERSION_FORMAT.pack(
             self.version, self.min_version, self.max_version, self.spec_version_hash, self.library_version_hash
         )
-        return self._pack(mav, PROTOCOL_VERSION_CRC_EXTRA, payload, force_mavlink1=False)  # MAVLink 2 only
+        frame: bytes = self._pack(mav, PROTOCOL_VERSION_CRC_EXTRA, payload, force_mavlink1=False)  # MAVLink 2 only
+        return frame
 
 
 #: COMPONENT_METADATA (397, development.xml) and COMPONENT_INFORMATION (395, common.xml, deprecated): not in
@@ -79,7 +80,8 @@ class ComponentMetadataMessage(mavlink.MAVLink_message):
 
     def pack(self, mav: mavlink.MAVLink, force_mavlink1: bool = False) -> bytes:
         payload = struct.pack("<II100s", self.time_boot_ms, self.file_crc, self.uri.encode("ascii"))
-        return self._pack(mav, COMPONENT_METADATA_CRC_EXTRA, payload, force_mavlink1=False)
+        frame: bytes = self._pack(mav, COMPONENT_METADATA_CRC_EXTRA, payload, force_mavlink1=False)
+        return frame
 
 
 class ComponentInformationMessage(mavlink.MAVLink_message):
@@ -98,7 +100,8 @@ class ComponentInformationMessage(mavlink.MAVLink_message):
     def pack(self, mav: mavlink.MAVLink, force_mavlink1: bool = False) -> bytes:
         uri = self.general_metadata_uri.encode("ascii")
         payload = struct.pack("<III100s100s", self.time_boot_ms, self.general_metadata_file_crc, 0, uri, b"")
-        return self._pack(mav, COMPONENT_INFORMATION_CRC_EXTRA, payload, force_mavlink1=False)
+        frame: bytes = self._pack(mav, COMPONENT_INFORMATION_CRC_EXTRA, payload, force_mavlink1=False)
+        return frame
 
 
 def x25(data: bytes, crc: int = 0xFFFF) -> int:

@@ -27,12 +27,14 @@ _EXPONENT = G0_M_S2 / (R_AIR * LAPSE_K_M)  # 5.2559
 
 def isa_pressure_pa(altitude_amsl_m: float) -> float:
     """ISA troposphere: p = p0 (1 - L h / T0)^(g0 / (R L))."""
-    return P0_PA * (1.0 - LAPSE_K_M * altitude_amsl_m / T0_K) ** _EXPONENT
+    pressure_pa: float = P0_PA * (1.0 - LAPSE_K_M * altitude_amsl_m / T0_K) ** _EXPONENT
+    return pressure_pa
 
 
 def isa_altitude_m(pressure_pa: float) -> float:
     """The inverse of :func:`isa_pressure_pa`: the pressure altitude."""
-    return T0_K / LAPSE_K_M * (1.0 - (pressure_pa / P0_PA) ** (1.0 / _EXPONENT))
+    altitude_m: float = T0_K / LAPSE_K_M * (1.0 - (pressure_pa / P0_PA) ** (1.0 / _EXPONENT))
+    return altitude_m
 
 
 def isa_temperature_c(altitude_amsl_m: float) -> float:

@@ -67,7 +67,8 @@ def open_recording(name: str, rrd: str | Path | None = None, *, connect: bool = 
         rec.connect_grpc()
     else:
         rec.spawn()
-    return rec
+    stream: rerun.RecordingStream = rec
+    return stream
 
 
 def blueprint(prefixes: list[str], estimate: bool) -> Any:
