@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from vehicle_helpers import Bench  # noqa: E402
 
-from autopilot.vehicle import FlightMode  # noqa: E402
+from dscquad.vehicle_types import FlightMode  # noqa: E402
 from mavlink_bridge import mavlink as M  # noqa: E402
 from mavlink_bridge.gcs import GcsEndpoint  # noqa: E402
 

@@ -19,9 +19,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from vehicle_helpers import Bench  # noqa: E402
 
-from autopilot.vehicle import FlightMode  # noqa: E402
 from autopilot.vehicle.geofence import FenceCircle, FencePolygon, Geofence  # noqa: E402
 from autopilot.vehicle.manual import ManualInput  # noqa: E402
+from dscquad.vehicle_types import FlightMode  # noqa: E402
 
 FENCE = Geofence(
     (

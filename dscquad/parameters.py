@@ -42,6 +42,18 @@ class ParamError(ValueError):
     """A parameter file or table is wrong; the message says where and why."""
 
 
+class ParamRangeError(ParamError):
+    """A parameter set was refused; the message says why.  The value is unchanged.
+
+    In the kernel (with :class:`UnknownParamError`) because a ground station's side
+    and the vehicle's parameter table (``autopilot.vehicle.param_registry``) both raise it.
+    """
+
+
+class UnknownParamError(KeyError):
+    """No parameter has that name or index."""
+
+
 class ValueKind(enum.StrEnum):
     """What a parameter's value is (a str enum: ``ValueKind.FLOAT == "float"``)."""
 

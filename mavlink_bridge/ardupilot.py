@@ -33,8 +33,9 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega
 
-from autopilot.vehicle import FlightMode, Result, Vehicle
+from autopilot.vehicle import Vehicle
 from autopilot.vehicle.param_registry import ParamRangeError, VehicleParams
+from dscquad.vehicle_types import FlightMode, Result
 from mavlink_bridge import mavlink
 from mavlink_bridge.dialect import DEFAULT_RATES_HZ, AvailableMode, Dialect, ModeError, ParamEncoding, WireParam
 

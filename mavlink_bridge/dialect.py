@@ -27,11 +27,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
-from autopilot.vehicle import FlightMode, Result, Vehicle
-from autopilot.vehicle.param_registry import ParamRangeError, ParamSpec, UnknownParamError, VehicleParams
+from dscquad.parameters import ParamRangeError, UnknownParamError
+from dscquad.vehicle_types import FlightMode, Result
 from mavlink_bridge import mavlink
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # the vehicle's types, for annotations only: a ground station's client imports this module
+    from autopilot.vehicle import Vehicle
+    from autopilot.vehicle.param_registry import ParamSpec, VehicleParams
     from dscquad.types import VehicleState
     from mavlink_bridge.gcs_link import Link
 

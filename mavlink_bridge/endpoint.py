@@ -10,8 +10,9 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Protocol
 
-from autopilot.vehicle import CommandResult, Vehicle
+from autopilot.vehicle import Vehicle
 from dscquad.geo import GeoOrigin
+from dscquad.vehicle_types import CommandResult
 from mavlink_bridge import mavlink
 from mavlink_bridge.gcs_link import EndpointStats
 

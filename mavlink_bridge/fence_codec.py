@@ -23,9 +23,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from autopilot.vehicle import Home
 from autopilot.vehicle.geofence import FenceCircle, FencePolygon, Geofence, GeofenceError, RallyPoint, Zone
 from dscquad.geo import GeoOrigin
+from dscquad.vehicle_types import Home
 from mavlink_bridge import mavlink
 from mavlink_bridge.mission_codec import INT32_MAX, LOCAL, ItemError, RawItem, position
 

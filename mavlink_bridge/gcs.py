@@ -29,16 +29,10 @@ import socket
 import struct
 from collections.abc import Callable
 
-from autopilot.vehicle import (
-    CommandResult,
-    CurrentItem,
-    HomeChanged,
-    ItemReached,
-    StatusText,
-    Vehicle,
-)
+from autopilot.vehicle import CurrentItem, HomeChanged, ItemReached, StatusText, Vehicle
 from dscquad.geo import GeoOrigin
 from dscquad.types import VehicleState
+from dscquad.vehicle_types import CommandResult
 from mavlink_bridge import mavlink
 from mavlink_bridge.component_metadata import metadata_files
 from mavlink_bridge.dialect import Dialect

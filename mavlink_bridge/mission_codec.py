@@ -12,8 +12,8 @@ import math
 from collections.abc import Callable
 from typing import NamedTuple
 
-from autopilot.vehicle import Home
-from autopilot.vehicle.mission import (
+from dscquad.geo import GeoOrigin
+from dscquad.mission_items import (
     ChangeSpeed,
     Delay,
     Land,
@@ -25,7 +25,7 @@ from autopilot.vehicle.mission import (
     Takeoff,
     Waypoint,
 )
-from dscquad.geo import GeoOrigin
+from dscquad.vehicle_types import Home
 from mavlink_bridge import mavlink
 
 M = mavlink

@@ -16,11 +16,15 @@ sends them), plus the constants QGroundControl and MAVSDK read on connect
 from __future__ import annotations
 
 import enum
+from typing import TYPE_CHECKING
 
-from autopilot.vehicle import FlightMode, Vehicle
-from autopilot.vehicle.param_registry import VehicleParams
+from dscquad.vehicle_types import FlightMode
 from mavlink_bridge import mavlink
 from mavlink_bridge.dialect import AvailableMode, Dialect, ModeError, ParamEncoding, WireParam
+
+if TYPE_CHECKING:  # annotations only: a ground station's client imports the mode numbers from here
+    from autopilot.vehicle import Vehicle
+    from autopilot.vehicle.param_registry import VehicleParams
 
 
 class MainMode(enum.IntEnum):

@@ -24,10 +24,10 @@ from __future__ import annotations
 import math
 from typing import BinaryIO
 
-from autopilot.vehicle import FlightMode
 from dscquad.conventions import wrap_pi
 from dscquad.geo import GeoOrigin
 from dscquad.types import VehicleState
+from dscquad.vehicle_types import FlightMode
 from mavlink_bridge import mavlink
 from mavlink_bridge.px4 import base_mode, custom_mode
 

@@ -4,7 +4,7 @@
 into :class:`Telemetry` snapshots (modes as :class:`~autopilot.vehicle.FlightMode`,
 landed states as :class:`~autopilot.vehicle.LandedState`), command replies as
 :class:`~autopilot.vehicle.CommandResult` (with the vehicle's STATUSTEXT reason),
-mission items from :mod:`autopilot.vehicle.mission`, geodetic origins and homes.
+mission items from :mod:`dscquad.mission_items`, geodetic origins and homes.
 Nothing above this module needs a MAVLink constant.
 """
 
@@ -16,9 +16,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from autopilot.vehicle import CommandResult, FlightMode, Home, LandedState, Result
-from autopilot.vehicle.mission import MissionItem
 from dscquad.geo import GeoOrigin
+from dscquad.mission_items import MissionItem
+from dscquad.vehicle_types import CommandResult, FlightMode, Home, LandedState, Result
 from mavlink_bridge import mavlink
 from mavlink_bridge.client import RETRY_S, ClientError, ClientTimeout, ParamRefused, VehicleLink
 from mavlink_bridge.mission_codec import encode

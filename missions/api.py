@@ -28,8 +28,8 @@ import math
 import time
 from collections.abc import Callable, Sequence
 
-from autopilot.vehicle import CommandResult, FlightMode, Home, LandedState, Result
-from autopilot.vehicle.mission import (
+from dscquad.geo import GeoOrigin
+from dscquad.mission_items import (
     ChangeSpeed,
     Delay,
     Land,
@@ -40,8 +40,8 @@ from autopilot.vehicle.mission import (
     Takeoff,
     Waypoint,
 )
-from dscquad.geo import GeoOrigin
 from dscquad.types import PositionNedYaw, Reference
+from dscquad.vehicle_types import CommandResult, FlightMode, Home, LandedState, Result
 from mavlink_bridge.vehicle_client import ClientError, ClientTimeout, ParamRefused, Telemetry, VehicleClient
 
 __all__ = [

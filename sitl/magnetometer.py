@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+from dscquad.conventions import wrap_pi
 from dscquad.parameters import check, param
 from dscquad.sensor_types import MagSample
 from dscquad.types import VehicleState
@@ -59,7 +60,8 @@ class MagParams:
 def heading_from_field(
     field_body_gauss: tuple[float, float, float], roll_rad: float, pitch_rad: float, declination_rad: float
 ) -> float:
-    """Yaw (rad, (-pi, pi]) of the body whose magnetometer reads ``field_body_gauss`` at that roll and pitch.
+    """Yaw (rad, [-pi, pi) by :func:`~dscquad.conventions.wrap_pi`) of the body whose magnetometer reads
+    ``field_body_gauss`` at that roll and pitch.
 
     >>> p = MagParams()
     >>> round(heading_from_field((p.earth_field_north_gauss, p.earth_field_east_gauss,
@@ -73,7 +75,7 @@ def heading_from_field(
     hy = cf * my - sf * mz
     hx = ct * mx + st * (sf * my + cf * mz)
     psi = declination_rad - math.atan2(hy, hx)
-    return (psi + math.pi) % (2.0 * math.pi) - math.pi
+    return wrap_pi(psi)
 
 
 class MagnetometerModel:

@@ -16,7 +16,7 @@ from typing import Any
 import pytest
 from vehicle_helpers import Gcs, live_vehicle, wait_for
 
-from autopilot.vehicle import FlightMode
+from dscquad.vehicle_types import FlightMode
 from mavlink_bridge import mavlink as M
 from mavlink_bridge.ardupilot import MODES
 

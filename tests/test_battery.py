@@ -15,10 +15,11 @@ from pathlib import Path
 import pytest
 from vehicle_helpers import Gcs, live_vehicle
 
-from autopilot.vehicle import FlightMode, StatusText
+from autopilot.vehicle import StatusText
 from autopilot.vehicle.battery_monitor import BatteryLevel
 from dscquad.parameters import ParamError
 from dscquad.sensor_types import BatteryReading
+from dscquad.vehicle_types import FlightMode
 from mavlink_bridge import mavlink as M
 from mavlink_bridge.battery_codec import battery_status, reading_from
 from missions.build import simulator, vehicle

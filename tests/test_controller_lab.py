@@ -25,12 +25,13 @@ from autopilot.control.dsc import DscController, DscGains
 from autopilot.control.pid import PidController, PidGains
 from autopilot.control.registry import ControllerStepError, StepFailure, checked_step, label
 from autopilot.trajectory import Limits, Trajectory
-from autopilot.vehicle import FlightMode, Severity, StatusText, Vehicle
+from autopilot.vehicle import StatusText, Vehicle
 from autopilot.vehicle.gain_params import gain_params, prefix_for
 from autopilot.vehicle.param_registry import RESERVED_NAMES, SPECS, ParamRangeError, VehicleParams
 from autopilot.waypoint_reference import TimedWaypoint, WaypointTrajectory
 from dscquad.parameters import ParamError
 from dscquad.types import RunOutcome
+from dscquad.vehicle_types import FlightMode, Severity
 from missions import build
 from missions.controller_choice import ControllerChoiceError
 from missions.runner import run_in_process
@@ -281,7 +282,7 @@ def test_a_vehicle_told_of_an_overrun_terminates_the_flight() -> None:
 
 
 def test_a_vehicle_flown_by_backstepping_warns_that_offboard_setpoints_have_no_jerk() -> None:
-    from autopilot.vehicle import OffboardSetpoint
+    from dscquad.vehicle_types import OffboardSetpoint
 
     b = _vehicle_bench("backstepping")
     v = b.vehicle

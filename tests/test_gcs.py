@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 from vehicle_helpers import Gcs, live_vehicle, wait_for
 
-from autopilot.vehicle import FlightMode
+from dscquad.vehicle_types import FlightMode
 from mavlink_bridge import mavlink as M
 from mavlink_bridge.px4 import AutoSubMode, MainMode, decode_custom_mode
 

@@ -24,7 +24,7 @@ from typing import IO
 import pytest
 from vehicle_helpers import Gcs, deg_offset, free_udp_port, live_vehicle, upload_waypoints
 
-from autopilot.vehicle import FlightMode
+from dscquad.vehicle_types import FlightMode
 from mavlink_bridge import mavlink as M
 from mavlink_bridge.px4 import AutoSubMode, MainMode
 

@@ -8,7 +8,6 @@ import math
 import pytest
 from vehicle_helpers import Bench, Gcs, deg_offset, live_vehicle
 
-from autopilot.vehicle import FlightMode, Home, OffboardSetpoint
 from autopilot.vehicle.geofence import (
     BreachKind,
     FenceCircle,
@@ -18,6 +17,7 @@ from autopilot.vehicle.geofence import (
     RallyPoint,
     check,
 )
+from dscquad.vehicle_types import FlightMode, Home, OffboardSetpoint
 from mavlink_bridge import mavlink as M
 
 SQUARE = FencePolygon(((-10.0, -10.0), (-10.0, 10.0), (10.0, 10.0), (10.0, -10.0)))

@@ -18,10 +18,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from autopilot.vehicle import FlightMode, StatusText
+from autopilot.vehicle import StatusText
 from dscquad.log_schema import COLUMNS, ESTIMATE_COLUMNS, HIL_COLUMNS
 from dscquad.parameters import ParamError
 from dscquad.types import MotorCommand, RunOutcome, SensorLevel
+from dscquad.vehicle_types import FlightMode
 from mavlink_bridge import mavlink, mavutil
 from mavlink_bridge.gcs import GcsEndpoint
 from mavlink_bridge.sensor_codec import SensorWire

@@ -10,9 +10,9 @@ from typing import Any
 import pytest
 from vehicle_helpers import Bench, Gcs, live_vehicle
 
-from autopilot.vehicle import FlightMode
 from autopilot.vehicle.manual import ManualInput, StickScaling, expo_deadzone
 from autopilot.vehicle.param_registry import VehicleParams
+from dscquad.vehicle_types import FlightMode
 from mavlink_bridge import mavlink as M
 from mavlink_bridge.px4 import MainMode
 

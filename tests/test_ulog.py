@@ -372,7 +372,7 @@ def test_a_fly_session_with_a_battery_logs_the_pack_the_vehicle_measures(tmp_pat
 def test_every_flight_mode_has_its_px4_navigation_state() -> None:
     """A fly session logs vehicle_status.nav_state in every mode a station can set (a fuzzed MANUAL_CONTROL put
     the vehicle in Altitude, which the table lacked, and the autopilot died on the KeyError)."""
-    from autopilot.vehicle.types import FlightMode
+    from dscquad.vehicle_types import FlightMode
     from missions.ulog.px4_topics import NAV_STATE
 
     assert set(NAV_STATE) == {m.value for m in FlightMode}

@@ -7,16 +7,9 @@ import math
 import pytest
 from vehicle_helpers import Bench
 
-from autopilot.vehicle import (
-    CurrentItem,
-    FlightMode,
-    ItemReached,
-    LandedState,
-    OffboardSetpoint,
-    Result,
-    Vehicle,
-)
-from autopilot.vehicle.mission import (
+from autopilot.vehicle import CurrentItem, ItemReached, Vehicle
+from autopilot.vehicle.param_registry import ParamRangeError, UnknownParamError, VehicleParams
+from dscquad.mission_items import (
     ChangeSpeed,
     Delay,
     Land,
@@ -27,7 +20,7 @@ from autopilot.vehicle.mission import (
     Takeoff,
     Waypoint,
 )
-from autopilot.vehicle.param_registry import ParamRangeError, UnknownParamError, VehicleParams
+from dscquad.vehicle_types import FlightMode, LandedState, OffboardSetpoint, Result
 from missions.scenario import load_scenario
 
 

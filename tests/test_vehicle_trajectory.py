@@ -7,7 +7,8 @@ import random
 
 import pytest
 
-from autopilot.trajectory import Limits, Profile1D, State1D, Trajectory, plan_1d, rest_to_rest, velocity_change
+from autopilot.jerk_profile import Profile1D, State1D, plan_1d, rest_to_rest, velocity_change
+from autopilot.trajectory import Limits, Trajectory
 
 
 def _end(s: State1D, pieces: list[tuple[float, float]]) -> State1D:

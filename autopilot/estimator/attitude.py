@@ -1,7 +1,7 @@
 """Plain-float attitude helpers for the estimator's hot loop (numpy on 3-vectors costs ~20x).
 
 Quaternions are (w, x, y, z) of R_B->W (Hamilton, scalar first); Z-Y-X Euler as
-dscquad.conventions; their product is dscquad.conventions.quat_mul.
+dscquad.conventions; their product is dscquad.conventions.quat_mul, the angle wrap its wrap_pi.
 
 >>> from dscquad.conventions import quat_mul
 >>> q = quat_mul(quat_exp(0.0, 0.0, 0.5), quat_exp(0.0, 0.0, 0.25))
@@ -13,17 +13,10 @@ from __future__ import annotations
 
 import math
 
-from dscquad.conventions import unit_quaternion_to_euler
-
-TWO_PI = 2.0 * math.pi
+from dscquad.conventions import unit_quaternion_to_euler, wrap_pi
 
 Quat = tuple[float, float, float, float]
 Vec3 = tuple[float, float, float]
-
-
-def wrap(a: float) -> float:
-    """The angle in [-pi, pi)."""
-    return (a + math.pi) % TWO_PI - math.pi
 
 
 def quat_exp(rx: float, ry: float, rz: float) -> Quat:
@@ -78,4 +71,4 @@ def heading_from_mag(field: Vec3, roll_rad: float, pitch_rad: float, declination
     st, ct = math.sin(pitch_rad), math.cos(pitch_rad)
     hy = cf * my - sf * mz
     hx = ct * mx + st * (sf * my + cf * mz)
-    return wrap(declination_rad - math.atan2(hy, hx))
+    return wrap_pi(declination_rad - math.atan2(hy, hx))

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import enum
 
-from autopilot.vehicle.types import FlightMode
+from dscquad.vehicle_types import FlightMode
 
 
 class BatteryLevel(enum.IntEnum):

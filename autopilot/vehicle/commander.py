@@ -1,10 +1,11 @@
 """The commander: arming, the mode, pre-arm checks and failsafes (PX4's Commander).
 
 Every command a ground station can give the vehicle ends here and returns a
-:class:`autopilot.vehicle.types.CommandResult` whose reason is what the
+:class:`dscquad.vehicle_types.CommandResult` whose reason is what the
 ground station shows.  Commands act at the time of the last state received.
 The commander decides *which* mode the vehicle is in; the
-:class:`autopilot.vehicle.navigator.Navigator` flies it.
+:class:`autopilot.vehicle.navigator.Navigator` flies it.  What each loss or
+breach switches to is :mod:`autopilot.vehicle.failsafe_table`'s.
 """
 
 from __future__ import annotations
@@ -13,10 +14,10 @@ import math
 from collections.abc import Callable
 
 from autopilot.vehicle.events import EventQueue
+from autopilot.vehicle.failsafe_table import RC_LOSS_TERMINATES, geofence_mode, loss_mode, rc_loss_spares
 from autopilot.vehicle.geofence import Breach, GeofenceAction, check
 from autopilot.vehicle.land_detector import LandDetector
 from autopilot.vehicle.manual import ManualFollower, StickMode, StickScaling
-from autopilot.vehicle.mission import Mission, SpeedKind
 from autopilot.vehicle.navigator import Navigator
 from autopilot.vehicle.offboard import OffboardFollower
 from autopilot.vehicle.param_registry import VehicleParams
@@ -29,19 +30,9 @@ from autopilot.vehicle.steps import (
     TakeoffProgram,
     TakeoffStep,
 )
-from autopilot.vehicle.types import (
-    ACCEPTED,
-    NAN,
-    STICK_MODES,
-    CommandResult,
-    FlightMode,
-    Home,
-    OffboardSetpoint,
-    Result,
-    Severity,
-    denied,
-    finite,
-)
+from autopilot.vehicle.types import NAN, STICK_MODES, finite
+from dscquad.mission_items import Mission, SpeedKind
+from dscquad.vehicle_types import ACCEPTED, CommandResult, FlightMode, Home, OffboardSetpoint, Result, Severity, denied
 
 _STICK_MODE = {m: StickMode(m.value) for m in STICK_MODES}
 
@@ -397,12 +388,10 @@ class Commander:
         if not self.datalink_ok:
             return
         self.datalink_ok = False
-        act = int(self.params["NAV_DLL_ACT"])
+        mode = loss_mode(int(self.params["NAV_DLL_ACT"]))  # None for 0 (none)
         self._events.say(Severity.WARNING, "Data link lost")
-        if act == 0 or not self.armed or self._land.landed:
-            return
-        mode = {1: FlightMode.HOLD, 2: FlightMode.RETURN, 3: FlightMode.LAND}[act]
-        self.failsafe_to(mode, "data link lost", self._now())
+        if mode is not None and self.armed and not self._land.landed:
+            self.failsafe_to(mode, "data link lost", self._now())
 
     def navigation_changed(self, ok: bool, reason: str) -> None:
         """The estimator's verdict on the position estimate changed (sensor level).
@@ -452,11 +441,7 @@ class Commander:
         action = GeofenceAction(int(self.params["GF_ACTION"]))
         if action is GeofenceAction.NONE:
             return
-        mode = {
-            GeofenceAction.HOLD: FlightMode.HOLD,
-            GeofenceAction.RETURN: FlightMode.RETURN,
-            GeofenceAction.LAND: FlightMode.LAND,
-        }.get(action)
+        mode = geofence_mode(action)
         if mode is not None:
             then = f", switching to {mode.value}"
         else:
@@ -501,15 +486,13 @@ class Commander:
         self._events.say(Severity.WARNING, "Manual control lost")
         if not self.armed or self._land.landed:
             return
-        spared = int(self.params["COM_RCL_EXCEPT"])
-        for bit, mode in ((1, FlightMode.MISSION), (2, FlightMode.HOLD), (4, FlightMode.OFFBOARD)):
-            if spared & bit and self.mode is mode:
-                return
+        if rc_loss_spares(int(self.params["COM_RCL_EXCEPT"]), self.mode):
+            return
         act = int(self.params["NAV_RCL_ACT"])
-        if act in (5, 6):
+        if act in RC_LOSS_TERMINATES:
             self._events.say(Severity.CRITICAL, "Failsafe: manual control lost, flight termination")
             self.kill()
             return
-        target = {1: FlightMode.HOLD, 2: FlightMode.RETURN, 3: FlightMode.LAND}.get(act)
+        target = loss_mode(act)
         if target is not None:
             self.failsafe_to(target, "manual control lost", t)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
-from autopilot.vehicle.types import Severity
+from dscquad.vehicle_types import Severity
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ import enum
 import math
 from dataclasses import dataclass, field
 
-from autopilot.vehicle.types import Home
+from dscquad.vehicle_types import Home
 
 
 class GeofenceError(ValueError):

@@ -16,18 +16,6 @@ from autopilot.trajectory import Limits, Trajectory
 from autopilot.vehicle.events import CurrentItem, EventQueue, HomeChanged, ItemReached
 from autopilot.vehicle.geofence import GeofenceMonitor
 from autopilot.vehicle.land_detector import LandDetector
-from autopilot.vehicle.mission import (
-    ChangeSpeed,
-    Delay,
-    Land,
-    LoiterTime,
-    Mission,
-    MissionItem,
-    ReturnToLaunch,
-    SpeedKind,
-    Takeoff,
-    Waypoint,
-)
 from autopilot.vehicle.param_registry import VehicleParams
 from autopilot.vehicle.steps import (
     ClimbStep,
@@ -45,8 +33,21 @@ from autopilot.vehicle.steps import (
     TakeoffStep,
     WaitStep,
 )
-from autopilot.vehicle.types import NAN, FlightMode, Home, Severity, finite
+from autopilot.vehicle.types import NAN, finite
+from dscquad.mission_items import (
+    ChangeSpeed,
+    Delay,
+    Land,
+    LoiterTime,
+    Mission,
+    MissionItem,
+    ReturnToLaunch,
+    SpeedKind,
+    Takeoff,
+    Waypoint,
+)
 from dscquad.types import Reference, VehicleState
+from dscquad.vehicle_types import FlightMode, Home, Severity
 
 #: The program each mode runs when nothing more specific was asked for.
 DEFAULT_PROGRAM: dict[FlightMode, type[Program]] = {

@@ -10,9 +10,10 @@ trajectory, so the next plan starts from it without a step.
 from __future__ import annotations
 
 from autopilot.trajectory import Trajectory, Vec3
-from autopilot.vehicle.types import OffboardSetpoint, finite
+from autopilot.vehicle.types import finite
 from dscquad.conventions import wrap_pi
 from dscquad.types import Reference, VehicleState
+from dscquad.vehicle_types import OffboardSetpoint
 
 
 class OffboardFollower:

@@ -32,16 +32,8 @@ from typing import Any
 
 from autopilot.control.dsc import DscGains
 from autopilot.vehicle.gain_params import GainParam, gain_params, with_value
-from dscquad.parameters import Param, ParamError, ValueKind, field_param
+from dscquad.parameters import Param, ParamError, ParamRangeError, UnknownParamError, ValueKind, field_param
 from dscquad.quadrotor import QuadrotorParams
-
-
-class ParamRangeError(ParamError):
-    """A parameter set was refused; the message says why.  The value is unchanged."""
-
-
-class UnknownParamError(KeyError):
-    """No parameter has that name or index."""
 
 
 @dataclass(frozen=True)

@@ -13,8 +13,8 @@ from collections.abc import Sequence
 from typing import Protocol
 
 from autopilot.trajectory import Limits, Trajectory
-from autopilot.vehicle.mission import ChangeSpeed, SpeedKind
 from autopilot.vehicle.types import NAN, finite
+from dscquad.mission_items import ChangeSpeed, SpeedKind
 from dscquad.types import VehicleState
 
 

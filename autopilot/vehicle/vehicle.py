@@ -8,7 +8,8 @@ given to :meth:`Vehicle.control`, which has the same signature as
 out of :meth:`Vehicle.drain_events`.  ``mavlink_bridge.gcs`` maps both onto
 MAVLink; nothing here knows MAVLink.
 
-The vehicle is a facade over its parts, as PX4 splits its vehicle logic:
+The vehicle is a facade over its parts, as PX4 splits its vehicle logic
+(the commands it takes are :mod:`autopilot.vehicle.commands`):
 :class:`~autopilot.vehicle.commander.Commander` (arming, modes, failsafes),
 :class:`~autopilot.vehicle.navigator.Navigator` (the reference and mission
 items), :class:`~autopilot.vehicle.land_detector.LandDetector` and
@@ -55,43 +56,36 @@ from autopilot.control.dsc import DscController, DscGains
 from autopilot.control.registry import ControllerCallError, ControllerStepError, checked_step, contained
 from autopilot.trajectory import Limits
 from autopilot.vehicle.battery_monitor import (
-    ACTION_MODES,
-    TEXTS,
-    BatteryAction,
     BatteryLevel,
     BatteryMonitor,
-    ardupilot_action,
-    px4_action,
 )
 from autopilot.vehicle.commander import Commander
+from autopilot.vehicle.commands import VehicleCommands
 from autopilot.vehicle.events import Event, EventQueue
 from autopilot.vehicle.gain_params import prefix_for
-from autopilot.vehicle.geofence import Breach, Geofence, RallyPoint
 from autopilot.vehicle.land_detector import LandDetector, Transition
-from autopilot.vehicle.manual import ManualFollower, ManualInput
-from autopilot.vehicle.mission import Mission, SpeedKind
+from autopilot.vehicle.manual import ManualFollower
 from autopilot.vehicle.navigator import Navigator
 from autopilot.vehicle.offboard import OffboardFollower
 from autopilot.vehicle.param_registry import VehicleParams
-from autopilot.vehicle.types import (
-    ACCEPTED,
-    NAN,
-    CommandResult,
+from dscquad.conventions import wrap_pi
+from dscquad.mission_items import Mission
+from dscquad.quadrotor import QuadrotorParams
+from dscquad.types import MotorCommand, Reference, VehicleState
+from dscquad.vehicle_types import (
     FlightMode,
     Home,
     LandedState,
-    OffboardSetpoint,
     Severity,
-    denied,
 )
-from dscquad.conventions import wrap_pi
-from dscquad.quadrotor import QuadrotorParams
-from dscquad.sensor_types import BatteryReading
-from dscquad.types import MotorCommand, Reference, VehicleState
 
 
-class Vehicle:
-    """Autopilot logic around the controller: modes, arming, missions, offboard, failsafes."""
+class Vehicle(VehicleCommands):
+    """Autopilot logic around the controller: modes, arming, missions, offboard, failsafes.
+
+    The commands it takes are :class:`~autopilot.vehicle.commands.VehicleCommands`'; here the parts are built,
+    read and run once per state.
+    """
 
     def __init__(
         self,
@@ -240,13 +234,32 @@ class Vehicle:
 
     # --------------------------------------------------------------- control
     def control(self, measured: VehicleState) -> tuple[Reference, ControlOutput]:
-        """One control step: the reference and the motor command for ``measured``."""
+        """One control step: the reference and the motor command for ``measured``.
+
+        In order: the state is received (telemetry checks, home), checked, the
+        parameters synced, the parts run (land detector, commander, geofence,
+        navigator), then the mode's reference is flown.
+        """
         t_us = measured.time_us
         t = t_us * 1e-6
+        self._receive(measured, t)
+        if not all(math.isfinite(x) for x in measured[1:]):
+            out = self.last_output if (self.commander.armed and self.last_output is not None) else self._stopped(t_us)
+            return self.last_reference or Reference(0.0, 0.0, 0.0, 0.0), out
+        if self.params.version != self._params_version and not self._sync_params():
+            return self.last_reference or Reference(0.0, 0.0, 0.0, 0.0), self._stopped(t_us)
+        self._supervise(measured, t, t_us)
+        ref, out = self._fly(measured, t, t_us)
+        self.last_output = out
+        self.last_reference = ref
+        return ref, out
+
+    def _receive(self, measured: VehicleState, t: float) -> None:
+        """A state arrived: the telemetry-loss failsafes, home at the first state (or once navigation is valid)."""
         cmd, nav, land = self.commander, self._nav, self._land
         prev = nav.last_state
         if prev is not None and cmd.armed and not land.landed:
-            gap = (t_us - prev.time_us) * 1e-6
+            gap = (measured.time_us - prev.time_us) * 1e-6
             if gap > self.params["DSC_TEL_LOSS_T"]:
                 cmd.failsafe_to(FlightMode.LAND, f"state telemetry lost for {gap:.2f} s", t)
         if prev is None:
@@ -261,60 +274,70 @@ class Vehicle:
             self._rehome = False
             if not cmd.armed and land.landed:
                 nav.set_home(Home(measured.north_m, measured.east_m, measured.down_m, measured.yaw_rad))
-        if not all(math.isfinite(x) for x in measured[1:]):
-            out = self.last_output if (cmd.armed and self.last_output is not None) else self._stopped(t_us)
-            return self.last_reference or Reference(0.0, 0.0, 0.0, 0.0), out
-        if self.params.version != self._params_version:
-            self._params_version = self.params.version
-            try:
-                contained(self.controller_name, "set_gains(gains)", self.controller.set_gains, self.params.gains)
-                contained(self.controller_name, "set_model(model)", self.controller.set_model, self.params.nominal)
-            except ControllerCallError as exc:  # e.g. a station's PARAM_SET: the controller stops, not the process
-                self.controller_failed(str(exc))
-                return self.last_reference or Reference(0.0, 0.0, 0.0, 0.0), self._stopped(t_us)
+
+    def _sync_params(self) -> bool:
+        """The parameters changed: hand the controller its gains and model; False when it refused (and is stopped)."""
+        self._params_version = self.params.version
+        try:
+            contained(self.controller_name, "set_gains(gains)", self.controller.set_gains, self.params.gains)
+            contained(self.controller_name, "set_model(model)", self.controller.set_model, self.params.nominal)
+        except ControllerCallError as exc:  # e.g. a station's PARAM_SET: the controller stops, not the process
+            self.controller_failed(str(exc))
+            return False
+        return True
+
+    def _supervise(self, measured: VehicleState, t: float, t_us: int) -> None:
+        """The parts, once per state: land detector, auto-disarm, offboard and RC loss, geofence, navigator."""
+        cmd = self.commander
         self._detect_land(measured, t)
         if cmd.armed:
             cmd.auto_disarm(t_us)
         cmd.check_offboard(t)
         cmd.check_rc(t)
-        if cmd.armed and not land.landed:
+        if cmd.armed and not self._land.landed:
             self._check_geofence(measured, t)
         if cmd.armed:
-            then = nav.run(t)
+            then = self._nav.run(t)
             if then is not None:
                 cmd.enter(then, t)
 
+    def _fly(self, measured: VehicleState, t: float, t_us: int) -> tuple[Reference, ControlOutput]:
+        """The mode's reference and its motor command: stopped disarmed, else offboard, sticks or the navigator."""
+        cmd = self.commander
         if cmd.mode is not FlightMode.OFFBOARD:
             self._warned_offboard = False
         if not cmd.armed:
             self._active = False
-            ref = Reference(measured.north_m, measured.east_m, measured.down_m, measured.yaw_rad)
-            out = self._stopped(t_us)
-        elif cmd.mode is FlightMode.OFFBOARD:
-            if self._reference_order > 2 and not self._warned_offboard:
-                self._warned_offboard = True
-                self._events.say(
-                    Severity.WARNING,
-                    f"Offboard setpoints carry no jerk or snap: {self.controller_name} flies with them 0",
-                )
-            ob = self._offboard
-            ref = ob.reference(measured, t_us, land.landed, land.ground_down_m)
-            out = self._fly_or_idle(measured, ref, ob.wants_air(land.landed, land.ground_down_m), t_us)
-        elif cmd.stick_mode() is not None:
-            ref, out = self._fly_sticks(measured, t, t_us)
-        else:
+            return Reference(measured.north_m, measured.east_m, measured.down_m, measured.yaw_rad), self._stopped(t_us)
+        if cmd.mode is FlightMode.OFFBOARD:
+            return self._fly_offboard(measured, t_us)
+        if cmd.stick_mode() is not None:
+            return self._fly_sticks(measured, t, t_us)
+        return self._fly_navigator(measured, t, t_us)
+
+    def _fly_offboard(self, measured: VehicleState, t_us: int) -> tuple[Reference, ControlOutput]:
+        if self._reference_order > 2 and not self._warned_offboard:
+            self._warned_offboard = True
+            self._events.say(
+                Severity.WARNING,
+                f"Offboard setpoints carry no jerk or snap: {self.controller_name} flies with them 0",
+            )
+        ob, land = self._offboard, self._land
+        ref = ob.reference(measured, t_us, land.landed, land.ground_down_m)
+        return ref, self._fly_or_idle(measured, ref, ob.wants_air(land.landed, land.ground_down_m), t_us)
+
+    def _fly_navigator(self, measured: VehicleState, t: float, t_us: int) -> tuple[Reference, ControlOutput]:
+        """The navigator's reference (Hold, Takeoff, Land, Return, Mission): rest on the ground unless it flies."""
+        nav, land = self._nav, self._land
+        ref = nav.reference(t)
+        step = nav.current_step
+        wants_air = step is not None and step.airborne
+        if land.landed and not wants_air:
+            nav.rest_at(t, measured)
             ref = nav.reference(t)
-            step = nav.current_step
-            wants_air = step is not None and step.airborne
-            if land.landed and not wants_air:
-                nav.rest_at(t, measured)
-                ref = nav.reference(t)
-            touching = land.maybe_landed and step is not None and step.landing  # PX4: thrust cut on ground contact
-            out = self._fly_or_idle(measured, ref, wants_air, t_us, touching)
-            ref = ref._replace(yaw_rad=measured.yaw_rad + wrap_pi(ref.yaw_rad - measured.yaw_rad))
-        self.last_output = out
-        self.last_reference = ref
-        return ref, out
+        touching = land.maybe_landed and step is not None and step.landing  # PX4: thrust cut on ground contact
+        out = self._fly_or_idle(measured, ref, wants_air, t_us, touching)
+        return ref._replace(yaw_rad=measured.yaw_rad + wrap_pi(ref.yaw_rad - measured.yaw_rad)), out
 
     def _detect_land(self, s: VehicleState, t: float) -> None:
         m = self.params.nominal
@@ -398,172 +421,3 @@ class Vehicle:
         w = m.omega_min_rad_s
         u1 = 4.0 * m.k_f_n_s2 * w * w
         return ControlOutput(MotorCommand(t_us, w, w, w, w), u1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False)
-
-    # ============================================================== commands (the commander's)
-    def arm(self, force: bool = False) -> CommandResult:
-        if self.controller_failure and not force:
-            return denied(f"Arming denied: controller {self.controller_name} failed ({self.controller_failure})")
-        if self.battery.level >= BatteryLevel.CRITICAL and not force and not self.armed:
-            b = self.battery
-            return denied(f"Arming denied: battery {b.level.name.lower()} ({100.0 * b.remaining:.0f} % left)")
-        return self.commander.arm(force)
-
-    def disarm(self, force: bool = False) -> CommandResult:
-        return self.commander.disarm(force)
-
-    def kill(self) -> CommandResult:
-        """Flight termination: motors stop at once, in the air or not."""
-        return self.commander.kill()
-
-    def set_mode(self, mode: FlightMode, *, user: bool = True) -> CommandResult:
-        """``user=False``: a switch the user did not ask for by name (not returned to after a disarm)."""
-        return self.commander.set_mode(mode, user=user)
-
-    def takeoff(self, down_m: float = NAN, yaw_rad: float = NAN) -> CommandResult:
-        """Take off to ``down_m`` (NaN: MIS_TAKEOFF_ALT above home), then hold."""
-        return self.commander.takeoff(down_m, yaw_rad)
-
-    def land(self, north_m: float = NAN, east_m: float = NAN, yaw_rad: float = NAN) -> CommandResult:
-        return self.commander.land(north_m, east_m, yaw_rad)
-
-    def return_to_launch(self) -> CommandResult:
-        return self.commander.return_to_launch()
-
-    def hold(self) -> CommandResult:
-        return self.commander.set_mode(FlightMode.HOLD)
-
-    def reposition(
-        self, north_m: float, east_m: float, down_m: float, yaw_rad: float = NAN, speed_m_s: float = -1.0
-    ) -> CommandResult:
-        """Fly to a point and hold there (DO_REPOSITION); NaN keeps the current value."""
-        return self.commander.reposition(north_m, east_m, down_m, yaw_rad, speed_m_s)
-
-    def change_speed(self, kind: SpeedKind, speed_m_s: float) -> CommandResult:
-        return self.commander.change_speed(kind, speed_m_s)
-
-    def set_home(self, north_m: float = NAN, east_m: float = NAN, down_m: float = NAN) -> CommandResult:
-        """Set home there (NaN everywhere: here)."""
-        return self.commander.set_home(north_m, east_m, down_m)
-
-    def set_mission(self, mission: Mission) -> CommandResult:
-        """Replace the mission; a running mission restarts at its start item."""
-        return self.commander.set_mission(mission)
-
-    def clear_mission(self) -> CommandResult:
-        return self.commander.set_mission(Mission())
-
-    def set_mission_current(self, seq: int) -> CommandResult:
-        return self.commander.set_mission_current(seq)
-
-    # -- geofence and rally points (docs/geofence.md) ----------------------------------
-    @property
-    def geofence(self) -> Geofence:
-        return self._nav.geofence.fence
-
-    @property
-    def rally_points(self) -> tuple[RallyPoint, ...]:
-        return self._nav.geofence.rally
-
-    @property
-    def geofence_breach(self) -> Breach | None:
-        """The rule the vehicle breaks now (checked in flight), None when inside."""
-        return self._nav.geofence.breached
-
-    def set_geofence(self, fence: Geofence) -> CommandResult:
-        """Replace the fence (an empty one clears it); checked from the next state on."""
-        self._nav.geofence.fence = fence
-        return ACCEPTED
-
-    def set_rally_points(self, points: tuple[RallyPoint, ...]) -> CommandResult:
-        """Replace the rally points: Return lands at the closest of them and home."""
-        self._nav.geofence.rally = tuple(points)
-        return ACCEPTED
-
-    def start_mission(self, first: int = 0) -> CommandResult:
-        return self.commander.start_mission(first)
-
-    def pause_mission(self) -> CommandResult:
-        return self.commander.pause_mission()
-
-    def continue_mission(self) -> CommandResult:
-        return self.commander.continue_mission()
-
-    def offboard_setpoint(self, sp: OffboardSetpoint) -> None:
-        """A setpoint arrived (stamped with the time of the last state)."""
-        self.commander.offboard_setpoint(sp)
-
-    def manual_input(self, sticks: ManualInput) -> None:
-        """Sticks arrived (MANUAL_CONTROL, RC_CHANNELS_OVERRIDE), stamped with the time of the last state."""
-        s = self._nav.last_state
-        self._manual.receive(sticks, s.time_us if s is not None else 0)
-
-    @property
-    def sticks(self) -> ManualInput | None:
-        """The last sticks received (None: never)."""
-        return self._manual.sticks
-
-    @property
-    def rc_ok(self) -> bool:
-        return self.commander.rc_ok
-
-    def telemetry_lost(self) -> None:
-        """The state stream stopped (told by whoever carries it)."""
-        self.commander.telemetry_lost()
-
-    def input_fault(self, reason: str) -> None:
-        """The process carrying the states or sensors says they are unusable (``reason`` names the fault):
-        a CRITICAL STATUSTEXT, and the state-telemetry-lost failsafe (Land once usable states come back)."""
-        self._events.say(Severity.CRITICAL, f"Input fault: {reason}")
-        self.commander.telemetry_lost()
-
-    def datalink_lost(self) -> None:
-        """The ground station went silent for COM_DL_LOSS_T (told by the endpoint)."""
-        self.commander.datalink_lost()
-
-    def datalink_regained(self) -> None:
-        self.commander.datalink_regained()
-
-    def battery_measured(self, reading: BatteryReading) -> None:
-        """The power module's reading: a level that rose is announced and, in the air, acted on.
-
-        PX4's ``COM_LOW_BAT_ACT`` and ArduCopter's ``BATT_FS_LOW_ACT`` / ``BATT_FS_CRT_ACT``
-        (:mod:`autopilot.vehicle.battery_monitor`); the most severe of their actions wins.
-        """
-        p = self.params
-        thresholds = (p["BAT_LOW_THR"], p["BAT_CRIT_THR"], p["BAT_EMERGEN_THR"])
-        level = self.battery.update(
-            reading.voltage_v, reading.current_a, reading.discharged_mah, reading.remaining, thresholds, self.armed
-        )
-        if level is None:
-            return
-        self._events.say(Severity.WARNING if level is BatteryLevel.LOW else Severity.CRITICAL, TEXTS[level])
-        if not self.armed or self._land.landed:
-            return
-        actions = (
-            px4_action(int(p["COM_LOW_BAT_ACT"]), level),
-            ardupilot_action(int(p["BATT_FS_LOW_ACT"]), int(p["BATT_FS_CRT_ACT"]), level),
-        )
-        order = (BatteryAction.NONE, BatteryAction.RETURN, BatteryAction.LAND, BatteryAction.TERMINATE)
-        action = max(actions, key=order.index)
-        why = f"battery {level.name.lower()} ({100.0 * reading.remaining:.0f} % left)"
-        if action is BatteryAction.TERMINATE:
-            self._events.say(Severity.CRITICAL, f"Failsafe: {why}, flight termination")
-            self.commander.kill()
-            return
-        mode = ACTION_MODES.get(action)
-        if mode is None or self.mode is FlightMode.LAND or self.mode is mode:
-            return
-        now_us = self.now_us if self.now_us is not None else reading.time_us
-        self.commander.failsafe_to(mode, why, now_us * 1e-6)
-
-    def navigation_changed(self, ok: bool, reason: str = "") -> None:
-        """Sensor level: the estimator's position estimate became (in)valid; lost in the air means Land.
-
-        Becoming valid on the ground, disarmed, moves home to the estimate (as PX4's
-        commander sets home once the global position is valid): before the first
-        fix the estimate is held at the origin, so the first state's home is not
-        where the vehicle stands.
-        """
-        if ok and not self.commander.navigation_ok and not self.armed:
-            self._rehome = True
-        self.commander.navigation_changed(ok, reason)

@@ -55,8 +55,8 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import development
 
-from autopilot.vehicle import ACCEPTED, CommandResult, FlightMode, Result, denied
-from autopilot.vehicle.mission import SpeedKind
+from dscquad.mission_items import SpeedKind
+from dscquad.vehicle_types import ACCEPTED, CommandResult, FlightMode, Result, denied
 from mavlink_bridge import mavlink
 from mavlink_bridge.component_metadata import GENERAL_PATH, general_uri
 from mavlink_bridge.dialect import ModeError

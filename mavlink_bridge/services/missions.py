@@ -32,7 +32,7 @@ clear (``mission_type`` in every message, as PX4): their items are decoded by
 (docs/geofence.md), and a download returns them as uploaded.  An unknown
 mission type is unsupported.
 
-Items become :mod:`autopilot.vehicle.mission` dataclasses; the uploaded MISSION_ITEM_INT
+Items become :mod:`dscquad.mission_items` dataclasses; the uploaded MISSION_ITEM_INT
 fields are kept as sent so that a download returns exactly what was uploaded.
 
 Dialects (:mod:`mavlink_bridge.dialect`): ArduPilot's missions keep home at
@@ -48,7 +48,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-from autopilot.vehicle.mission import (
+from dscquad.mission_items import (
     Mission,
     Waypoint,
 )

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from autopilot.vehicle import OffboardSetpoint
+from dscquad.vehicle_types import OffboardSetpoint
 from mavlink_bridge import mavlink
 
 if TYPE_CHECKING:

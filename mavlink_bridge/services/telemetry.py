@@ -12,11 +12,11 @@ import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-from autopilot.vehicle import FlightMode
 from autopilot.vehicle.battery_monitor import BatteryLevel
 from dscquad.conventions import euler_to_quaternion, wrap_pi
 from dscquad.sensor_types import BatteryReading
 from dscquad.types import VehicleState
+from dscquad.vehicle_types import FlightMode
 from mavlink_bridge import mavlink
 from mavlink_bridge.battery_codec import battery_status
 from mavlink_bridge.dialect import DEFAULT_RATES_HZ
