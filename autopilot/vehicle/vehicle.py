@@ -248,7 +248,18 @@ class Vehicle(VehicleCommands):
             return self.last_reference or Reference(0.0, 0.0, 0.0, 0.0), out
         if self.params.version != self._params_version and not self._sync_params():
             return self.last_reference or Reference(0.0, 0.0, 0.0, 0.0), self._stopped(t_us)
-        self._supervise(measured, t, t_us)
+        cmd = self.commander  # the parts, once per state (inline: the 500 Hz loop)
+        self._detect_land(measured, t)
+        if cmd.armed:
+            cmd.auto_disarm(t_us)
+        cmd.check_offboard(t)
+        cmd.check_rc(t)
+        if cmd.armed and not self._land.landed:
+            self._check_geofence(measured, t)
+        if cmd.armed:
+            then = self._nav.run(t)
+            if then is not None:
+                cmd.enter(then, t)
         ref, out = self._fly(measured, t, t_us)
         self.last_output = out
         self.last_reference = ref
@@ -286,23 +297,8 @@ class Vehicle(VehicleCommands):
             return False
         return True
 
-    def _supervise(self, measured: VehicleState, t: float, t_us: int) -> None:
-        """The parts, once per state: land detector, auto-disarm, offboard and RC loss, geofence, navigator."""
-        cmd = self.commander
-        self._detect_land(measured, t)
-        if cmd.armed:
-            cmd.auto_disarm(t_us)
-        cmd.check_offboard(t)
-        cmd.check_rc(t)
-        if cmd.armed and not self._land.landed:
-            self._check_geofence(measured, t)
-        if cmd.armed:
-            then = self._nav.run(t)
-            if then is not None:
-                cmd.enter(then, t)
-
     def _fly(self, measured: VehicleState, t: float, t_us: int) -> tuple[Reference, ControlOutput]:
-        """The mode's reference and its motor command: stopped disarmed, else offboard, sticks or the navigator."""
+        """The mode's reference and its motor command: stopped disarmed, else offboard, sticks or the navigator's."""
         cmd = self.commander
         if cmd.mode is not FlightMode.OFFBOARD:
             self._warned_offboard = False
@@ -313,7 +309,16 @@ class Vehicle(VehicleCommands):
             return self._fly_offboard(measured, t_us)
         if cmd.stick_mode() is not None:
             return self._fly_sticks(measured, t, t_us)
-        return self._fly_navigator(measured, t, t_us)
+        nav, land = self._nav, self._land  # the navigator's (Hold, Takeoff, Land, Return, Mission)
+        ref = nav.reference(t)
+        step = nav.current_step
+        wants_air = step is not None and step.airborne
+        if land.landed and not wants_air:  # rest on the ground unless it flies
+            nav.rest_at(t, measured)
+            ref = nav.reference(t)
+        touching = land.maybe_landed and step is not None and step.landing  # PX4: thrust cut on ground contact
+        out = self._fly_or_idle(measured, ref, wants_air, t_us, touching)
+        return ref._replace(yaw_rad=measured.yaw_rad + wrap_pi(ref.yaw_rad - measured.yaw_rad)), out
 
     def _fly_offboard(self, measured: VehicleState, t_us: int) -> tuple[Reference, ControlOutput]:
         if self._reference_order > 2 and not self._warned_offboard:
@@ -325,19 +330,6 @@ class Vehicle(VehicleCommands):
         ob, land = self._offboard, self._land
         ref = ob.reference(measured, t_us, land.landed, land.ground_down_m)
         return ref, self._fly_or_idle(measured, ref, ob.wants_air(land.landed, land.ground_down_m), t_us)
-
-    def _fly_navigator(self, measured: VehicleState, t: float, t_us: int) -> tuple[Reference, ControlOutput]:
-        """The navigator's reference (Hold, Takeoff, Land, Return, Mission): rest on the ground unless it flies."""
-        nav, land = self._nav, self._land
-        ref = nav.reference(t)
-        step = nav.current_step
-        wants_air = step is not None and step.airborne
-        if land.landed and not wants_air:
-            nav.rest_at(t, measured)
-            ref = nav.reference(t)
-        touching = land.maybe_landed and step is not None and step.landing  # PX4: thrust cut on ground contact
-        out = self._fly_or_idle(measured, ref, wants_air, t_us, touching)
-        return ref._replace(yaw_rad=measured.yaw_rad + wrap_pi(ref.yaw_rad - measured.yaw_rad)), out
 
     def _detect_land(self, s: VehicleState, t: float) -> None:
         m = self.params.nominal
