@@ -26,15 +26,16 @@ from mavlink_bridge.px4 import custom_mode, decode_custom_mode, mode_from_px4
 from sitl.magnetometer import heading_from_field
 
 
-def test_a_ground_station_client_loads_no_flight_code() -> None:
+@pytest.mark.parametrize("module", ["mavlink_bridge.vehicle_client", "missions.api"])
+def test_a_ground_station_client_loads_no_flight_code(module: str) -> None:
     code = (
-        "import sys, mavlink_bridge.vehicle_client\n"
+        f"import sys, {module}\n"
         "print(' '.join(sorted(m for m in sys.modules if m == 'autopilot' or m.startswith('autopilot.'))))"
     )
     done = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=dict(os.environ), check=True
     )
-    assert done.stdout.strip() == "", f"mavlink_bridge.vehicle_client imported {done.stdout.strip()}"
+    assert done.stdout.strip() == "", f"{module} imported {done.stdout.strip()}"
 
 
 def test_the_vehicle_answers_in_the_kernels_types() -> None:
