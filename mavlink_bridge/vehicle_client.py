@@ -1,9 +1,9 @@
 """A vehicle's telemetry and commands in dscquad's own value types (what :mod:`missions.api` is built on).
 
 :class:`VehicleClient` turns the MAVLink of :class:`mavlink_bridge.client.VehicleLink`
-into :class:`Telemetry` snapshots (modes as :class:`~autopilot.vehicle.FlightMode`,
-landed states as :class:`~autopilot.vehicle.LandedState`), command replies as
-:class:`~autopilot.vehicle.CommandResult` (with the vehicle's STATUSTEXT reason),
+into :class:`Telemetry` snapshots (modes as :class:`~dscquad.vehicle_types.FlightMode`,
+landed states as :class:`~dscquad.vehicle_types.LandedState`), command replies as
+:class:`~dscquad.vehicle_types.CommandResult` (with the vehicle's STATUSTEXT reason),
 mission items from :mod:`dscquad.mission_items`, geodetic origins and homes.
 Nothing above this module needs a MAVLink constant.
 """

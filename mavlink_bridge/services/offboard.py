@@ -1,7 +1,7 @@
 """Offboard setpoints: SET_POSITION_TARGET_LOCAL_NED and SET_POSITION_TARGET_GLOBAL_INT.
 
 The type mask (POSITION_TARGET_TYPEMASK) says which fields to use; the ignored
-ones become NaN in :class:`autopilot.vehicle.OffboardSetpoint`.  Frames:
+ones become NaN in :class:`dscquad.vehicle_types.OffboardSetpoint`.  Frames:
 LOCAL_NED as is; LOCAL_OFFSET_NED relative to the current position; BODY_NED
 and BODY_OFFSET_NED with x/y (and velocities, accelerations) rotated by the
 current yaw and positions relative to the current position (as PX4).  Global

@@ -324,7 +324,7 @@ INTERVAL_MS = {
 STATUS_INTERVAL_MS = 500
 
 #: PX4's vehicle_status.nav_state values dscquad's modes map to.
-NAV_STATE = {  # vehicle_status.msg's NAVIGATION_STATE_*, one for every autopilot.vehicle.FlightMode
+NAV_STATE = {  # vehicle_status.msg's NAVIGATION_STATE_*, one for every dscquad.vehicle_types.FlightMode
     "Altitude": 1,
     "Position": 2,
     "Mission": 3,
