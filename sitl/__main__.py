@@ -1,5 +1,5 @@
 import sys
 
-from sitl.process import main
+from missions.processes.sitl_main import main
 
 sys.exit(main())

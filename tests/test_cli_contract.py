@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PROGRAMS = {
     "run": "missions.cli",
     "fly": "missions.fly",
-    "sitl": "sitl.process",
+    "sitl": "missions.processes.sitl_main",
     "autopilot": "autopilot.process",
     "replay": "missions.replay.cli",
     "sweep": "missions.sweep.cli",

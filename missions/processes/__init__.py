@@ -1,0 +1,1 @@
+"""The two processes' command lines and wiring: ``dscquad sitl`` and ``dscquad autopilot``."""
