@@ -1,5 +1,5 @@
 import sys
 
-from autopilot.process import main
+from missions.processes.autopilot_main import main
 
 sys.exit(main())

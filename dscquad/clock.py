@@ -13,9 +13,12 @@ from dscquad.runtime import sleep_until
 
 
 class Clock(Protocol):
-    """Monotonic seconds, and a wait until one of them."""
+    """Monotonic seconds (and nanoseconds), and a wait until one of them."""
 
     def now_s(self) -> float: ...
+
+    def now_ns(self) -> int:
+        """The same clock in integer nanoseconds (for timing a call)."""
 
     def sleep_until(self, deadline_s: float) -> None: ...
 
@@ -24,6 +27,7 @@ class WallClock:
     """The machine's monotonic clock (``time.perf_counter``), with :func:`dscquad.runtime.sleep_until`."""
 
     now_s = staticmethod(time.perf_counter)
+    now_ns = staticmethod(time.perf_counter_ns)
 
     @staticmethod
     def sleep_until(deadline_s: float) -> None:

@@ -112,7 +112,7 @@ def add_controller_option(ap: argparse.ArgumentParser) -> None:
 #: Sub-commands that are whole programs of their own: ``dscquad NAME ARGS`` is ``NAME.main(ARGS)``.
 PROGRAMS = {
     "sitl": ("missions.processes.sitl_main", "the simulator process (see dscquad sitl --help)"),
-    "autopilot": ("autopilot.process", "the flight-controller process (see dscquad autopilot --help)"),
+    "autopilot": ("missions.processes.autopilot_main", "the flight-controller process (see dscquad autopilot --help)"),
     "replay": ("missions.replay", "replay the paper's Section V through both processes and write the report"),
     "fly": ("missions.fly", "a vehicle for QGroundControl, MAVProxy and MAVSDK (see docs/vehicle.md)"),
     "sweep": ("missions.sweep.cli", "a robustness campaign: grid or Monte Carlo over a scenario (see docs/sweeps.md)"),

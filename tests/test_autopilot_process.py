@@ -7,9 +7,10 @@ import time
 
 import pytest
 
-from autopilot.process import ServicesClock, newest_state
+from autopilot.loop import ServicesClock
 from dscquad.types import VehicleState
 from mavlink_bridge import codec
+from mavlink_bridge.autopilot_link import newest_state
 from mavlink_bridge.link import UdpLink
 
 

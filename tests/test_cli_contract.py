@@ -28,7 +28,7 @@ PROGRAMS = {
     "run": "missions.cli",
     "fly": "missions.fly",
     "sitl": "missions.processes.sitl_main",
-    "autopilot": "autopilot.process",
+    "autopilot": "missions.processes.autopilot_main",
     "replay": "missions.replay.cli",
     "sweep": "missions.sweep.cli",
 }
