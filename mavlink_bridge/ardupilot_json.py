@@ -28,13 +28,11 @@ import struct
 import time
 from collections.abc import Callable
 
-from dscquad.airframe import Airframe
 from dscquad.conventions import euler_to_quaternion
 from dscquad.geo import GeoOrigin
-from dscquad.log_schema import TRUTH_COLUMNS, truth_row
-from dscquad.runtime import RowLog
-from dscquad.types import MotorCommand, RunOutcome
+from dscquad.types import MotorCommand
 from mavlink_bridge.px4_sim.simulator_side import SimulatorRun
+from sitl.loop import PeerLost, TruthLog, run_steps, step_plant, unit_speeds
 from sitl.model import ModelDiverged
 from sitl.simulator import Simulator
 
@@ -110,6 +108,8 @@ def physics_line(time_s: float, gyro: tuple[float, ...], accel: tuple[float, ...
 
 
 class ArdupilotJsonPhysics:
+    """The physics side of SIM_JSON over UDP; the loop is :func:`sitl.loop.run_steps`, one frame a step."""
+
     def __init__(
         self,
         sim: Simulator,
@@ -129,9 +129,6 @@ class ArdupilotJsonPhysics:
         self.timeout_s = timeout_s
         self.connect_timeout_s = connect_timeout_s
         self.should_stop = should_stop
-        p = sim.model.params
-        self.airframe: Airframe = p.airframe
-        self.omega_max = p.omega_max_rad_s
         self.command: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self.peer: tuple[str, int] | None = None
         self.last_count: int | None = None
@@ -146,36 +143,30 @@ class ArdupilotJsonPhysics:
             "foreign": 0,
             "rate_mismatch": 0,
         }
-        self.rows = RowLog(1 + len(TRUTH_COLUMNS), block_rows=RowLog.LOOP_BLOCK_ROWS)
-        self.record = record
+        self.log = TruthLog(record)
+        self.rows = self.log.rows
         self._rate_hz = round(1.0 / sim.model.dt_s)
+        self._heard = 0.0
 
     def run(self) -> SimulatorRun:
-        k = 0
-        heard = time.monotonic()
-        try:
-            while self.steps is None or k < self.steps:
-                if self.should_stop():
-                    return self._end(RunOutcome.INTERRUPTED, "stopped by a signal", k)
-                wait = self.connect_timeout_s if self.peer is None else self.timeout_s
-                if not select.select([self.sock], [], [], 0.2)[0]:
-                    if time.monotonic() - heard > wait:
-                        who = "ArduPilot never sent a servo packet" if self.peer is None else "ArduPilot went silent"
-                        return self._end(RunOutcome.PEER_LOST, f"{who} for {wait:g} s (step {k})", k)
-                    continue
-                data, addr = self.sock.recvfrom(65535)
-                if self.peer is not None and addr != self.peer:
-                    self.stats["foreign"] += 1
-                    continue
-                heard = time.monotonic()
-                if self._frame(data, addr):
-                    k += 1
-        except ModelDiverged as exc:
-            return self._end(RunOutcome.DIVERGED, str(exc), k)
-        return self._end(RunOutcome.COMPLETED, "", k)
+        self._heard = time.monotonic()
+        outcome, detail, k = run_steps(self.steps, self.should_stop, self._next)
+        return SimulatorRun(outcome, detail, k, dict(self.stats))
 
-    def _end(self, outcome: RunOutcome, detail: str, steps: int) -> SimulatorRun:
-        return SimulatorRun(outcome, detail, steps, dict(self.stats))
+    def _next(self, k: int) -> bool:
+        """Wait (a little) for the next servo packet and answer it; True if it stepped the physics."""
+        wait = self.connect_timeout_s if self.peer is None else self.timeout_s
+        if not select.select([self.sock], [], [], 0.2)[0]:
+            if time.monotonic() - self._heard > wait:
+                who = "ArduPilot never sent a servo packet" if self.peer is None else "ArduPilot went silent"
+                raise PeerLost(f"{who} for {wait:g} s (step {k})")
+            return False
+        data, addr = self.sock.recvfrom(65535)
+        if self.peer is not None and addr != self.peer:
+            self.stats["foreign"] += 1
+            return False
+        self._heard = time.monotonic()
+        return self._frame(data, addr)
 
     def _frame(self, data: bytes, addr: tuple[str, int]) -> bool:
         """Handle one datagram; True if it stepped the physics."""
@@ -199,13 +190,9 @@ class ArdupilotJsonPhysics:
         if any(u is None for u in units):
             self.stats["refused_pwm"] += 1
         else:
-            w, top = self.airframe.speed_from_normalized, self.omega_max
-            self.command = tuple(w(u, top) for u in units if u is not None)  # type: ignore[assignment]
+            self.command = unit_speeds(self.sim, [u for u in units if u is not None])
         sim = self.sim
-        truth = sim.truth
-        inputs = sim.advance(MotorCommand(truth.time_us, *self.command))
-        if self.record:
-            self.rows.append(truth_row(truth.time_us, truth, inputs))
+        step_plant(sim, MotorCommand(sim.truth.time_us, *self.command), self.log)
         samples = sim.sample() if sim.suite is not None else None
         if samples is not None and samples.imu is not None:
             gyro, accel = samples.imu.gyro_rad_s(), samples.imu.accel_m_s2()

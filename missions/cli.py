@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from dscquad import cliargs
-from dscquad.types import RunOutcome, SensorLevel
+from dscquad.types import RunOutcome
+from missions.options import add_controller_option, add_sensors_option
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -86,40 +87,72 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def add_sensors_option(ap: argparse.ArgumentParser) -> None:
-    """``--sensors state|hil``: the sensor level, overriding the scenario's ``[sensors] level``."""
-    ap.add_argument(
-        "--sensors",
-        type=SensorLevel,
-        choices=list(SensorLevel),
-        default=None,
-        help="state: the autopilot gets the 12 states (the paper); hil: it gets what the sensors measure and "
-        "estimates (default: the scenario's [sensors] level, state unless it says otherwise)",
-    )
+def _sitl(argv: list[str]) -> int:
+    from missions.processes.sitl_main import main
+
+    return main(argv)
 
 
-def add_controller_option(ap: argparse.ArgumentParser) -> None:
-    """``--controller KIND``, the same on every program that flies a scenario."""
-    ap.add_argument(
-        "--controller",
-        default=None,
-        metavar="KIND",
-        help="fly this controller instead of the scenario's: dsc, backstepping, pid, python:module:Class or "
-        "python:file.py:Class (docs/controllers.md)",
-    )
+def _autopilot(argv: list[str]) -> int:
+    from missions.processes.autopilot_main import main
+
+    return main(argv)
 
 
-#: Sub-commands that are whole programs of their own: ``dscquad NAME ARGS`` is ``NAME.main(ARGS)``.
-PROGRAMS = {
-    "sitl": ("missions.processes.sitl_main", "the simulator process (see dscquad sitl --help)"),
-    "autopilot": ("missions.processes.autopilot_main", "the flight-controller process (see dscquad autopilot --help)"),
-    "replay": ("missions.replay", "replay the paper's Section V through both processes and write the report"),
-    "fly": ("missions.fly", "a vehicle for QGroundControl, MAVProxy and MAVSDK (see docs/vehicle.md)"),
-    "sweep": ("missions.sweep.cli", "a robustness campaign: grid or Monte Carlo over a scenario (see docs/sweeps.md)"),
-    "compare": ("missions.compare.cli", "fly the Section V scenarios with each controller and write a comparison"),
-    "margins": ("missions.margins.cli", "every loop's stability margins at the control rate (see docs/margins.md)"),
-    "tune": ("missions.tune.cli", "search a controller's gains over scenarios for one objective (docs/tuning.md)"),
-    "view": ("missions.view.cli", "a finished run (or a replay's runs) in Rerun (see docs/logs.md)"),
+def _replay(argv: list[str]) -> int:
+    from missions.replay.cli import main
+
+    return main(argv)
+
+
+def _fly(argv: list[str]) -> int:
+    from missions.fly import main
+
+    return main(argv)
+
+
+def _sweep(argv: list[str]) -> int:
+    from missions.sweep.cli import main
+
+    return main(argv)
+
+
+def _compare(argv: list[str]) -> int:
+    from missions.compare.cli import main
+
+    return main(argv)
+
+
+def _margins(argv: list[str]) -> int:
+    from missions.margins.cli import main
+
+    return main(argv)
+
+
+def _tune(argv: list[str]) -> int:
+    from missions.tune.cli import main
+
+    return main(argv)
+
+
+def _view(argv: list[str]) -> int:
+    from missions.view.cli import main
+
+    return main(argv)
+
+
+#: Sub-commands that are whole programs of their own: ``dscquad NAME ARGS`` is ``NAME``'s ``main(ARGS)``,
+#: imported when it is asked for (plain imports: a program's heavy dependencies load only for it).
+PROGRAMS: dict[str, tuple[Callable[[list[str]], int], str]] = {
+    "sitl": (_sitl, "the simulator process (see dscquad sitl --help)"),
+    "autopilot": (_autopilot, "the flight-controller process (see dscquad autopilot --help)"),
+    "replay": (_replay, "replay the paper's Section V through both processes and write the report"),
+    "fly": (_fly, "a vehicle for QGroundControl, MAVProxy and MAVSDK (see docs/vehicle.md)"),
+    "sweep": (_sweep, "a robustness campaign: grid or Monte Carlo over a scenario (see docs/sweeps.md)"),
+    "compare": (_compare, "fly the Section V scenarios with each controller and write a comparison"),
+    "margins": (_margins, "every loop's stability margins at the control rate (see docs/margins.md)"),
+    "tune": (_tune, "search a controller's gains over scenarios for one objective (docs/tuning.md)"),
+    "view": (_view, "a finished run (or a replay's runs) in Rerun (see docs/logs.md)"),
 }
 
 
@@ -130,9 +163,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in PROGRAMS:
-        import importlib
-
-        return int(importlib.import_module(PROGRAMS[argv[0]][0]).main(argv[1:]) or 0)
+        return int(PROGRAMS[argv[0]][0](argv[1:]) or 0)
     args = build_parser().parse_args(argv)
     try:
         with interrupt_on_signals():  # SIGTERM/SIGINT unwind: children stopped, temporary files removed

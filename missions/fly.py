@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import signal
 import socket
+import subprocess
 import sys
 import threading
 import time
@@ -86,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--clock", type=ClockMode, choices=list(ClockMode), default=ClockMode.LOCKSTEP, help="simulator clock"
     )
     ap.add_argument("--in-process", action="store_true", help="simulator and autopilot in this process")
-    from missions.cli import add_sensors_option
+    from missions.options import add_sensors_option
 
     add_sensors_option(ap)
     ap.add_argument("--count", type=int, default=1, help="vehicles to start (instances --instance.., default 1)")
@@ -239,6 +240,61 @@ def _commands(
     return [ap_cmd, sitl_cmd]
 
 
+def _start_fleet(
+    args: argparse.Namespace, scenario: Scenario, origin: GeoOrigin, procs: dict[str, subprocess.Popen[bytes]]
+) -> None:
+    """Start every vehicle's autopilot and simulator into ``procs`` (filled as they start, to be stopped)."""
+    from dscquad.runtime import die_with_parent
+    from mavlink_bridge.link import SIM_PORT
+
+    preexec = die_with_parent()
+    taken = {SIM_PORT + args.instance + i for i in range(args.count)}
+    for i, home in enumerate(fleet_homes(origin, args.count)):
+        sysid = None if args.sysid is None else args.sysid + i
+        sock = _bound_socket_other_than(taken)  # bound here, inherited: no window to race for its port
+        sitl_port = int(sock.getsockname()[1])
+        taken.add(sitl_port)
+        ap_cmd, sitl_cmd = _commands(args, scenario, args.instance + i, home, sysid, sitl_port)
+        sitl_cmd += ["--bind-fd", str(sock.fileno())]
+        tag = f" {args.instance + i}" if args.count > 1 else ""
+        try:
+            procs[f"autopilot{tag}"] = subprocess.Popen(ap_cmd, preexec_fn=preexec)
+            procs[f"simulator{tag}"] = subprocess.Popen(sitl_cmd, preexec_fn=preexec, pass_fds=(sock.fileno(),))
+        finally:
+            sock.close()
+
+
+def _watch(procs: dict[str, subprocess.Popen[bytes]], stop: threading.Event, duration_s: float | None) -> list[str]:
+    """Until we are stopped, ``duration_s`` is over or one ends by itself; the names of those that ended.
+
+    When one ended by itself, the survivors first get :data:`SURVIVOR_GRACE_S` to notice.
+    """
+    deadline = None if duration_s is None else time.monotonic() + duration_s
+    while not stop.is_set() and all(p.poll() is None for p in procs.values()):
+        if deadline is not None and time.monotonic() >= deadline:
+            break
+        stop.wait(0.2)
+    ended = [name for name, p in procs.items() if p.poll() is not None]
+    if ended and not stop.is_set():
+        grace = time.monotonic() + SURVIVOR_GRACE_S
+        while time.monotonic() < grace and any(p.poll() is None for p in procs.values()):
+            stop.wait(0.05)
+    return ended
+
+
+def _stop_all(procs: dict[str, subprocess.Popen[bytes]]) -> None:
+    """SIGTERM to every child still running; a child that ignores it for :data:`STOP_WAIT_S` is killed."""
+    for p in procs.values():
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    for p in procs.values():
+        try:
+            p.wait(STOP_WAIT_S)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(5)
+
+
 def _two_process(args: argparse.Namespace, origin: GeoOrigin) -> int:
     """SITL and autopilot, two programs per vehicle; all stopped on Ctrl-C, SIGTERM, at --duration or when one ends.
 
@@ -247,10 +303,6 @@ def _two_process(args: argparse.Namespace, origin: GeoOrigin) -> int:
     (the autopilot announces the failsafe to ground stations) and are stopped with SIGTERM; no child outlives
     this process (and, on Linux, not even a SIGKILL of it: :func:`dscquad.runtime.die_with_parent`).
     """
-    import subprocess
-
-    from dscquad.runtime import die_with_parent
-    from mavlink_bridge.link import SIM_PORT
     from missions.scenario import load_scenario, with_controller
 
     scenario = with_controller(load_scenario(args.scenario), args.controller).with_level(args.sensors)
@@ -268,47 +320,16 @@ def _two_process(args: argparse.Namespace, origin: GeoOrigin) -> int:
     procs: dict[str, subprocess.Popen[bytes]] = {}
     ended: list[str] = []
     try:
-        preexec = die_with_parent()
-        taken = {SIM_PORT + args.instance + i for i in range(args.count)}
-        for i, home in enumerate(fleet_homes(origin, args.count)):
-            sysid = None if args.sysid is None else args.sysid + i
-            sock = _bound_socket_other_than(taken)  # bound here, inherited: no window to race for its port
-            sitl_port = int(sock.getsockname()[1])
-            taken.add(sitl_port)
-            ap_cmd, sitl_cmd = _commands(args, scenario, args.instance + i, home, sysid, sitl_port)
-            sitl_cmd += ["--bind-fd", str(sock.fileno())]
-            tag = f" {args.instance + i}" if args.count > 1 else ""
-            try:
-                procs[f"autopilot{tag}"] = subprocess.Popen(ap_cmd, preexec_fn=preexec)
-                procs[f"simulator{tag}"] = subprocess.Popen(sitl_cmd, preexec_fn=preexec, pass_fds=(sock.fileno(),))
-            finally:
-                sock.close()
+        _start_fleet(args, scenario, origin, procs)
         _announce(
             scenario.name,
             origin,
             args,
             "two processes" + (" each" if args.count > 1 else "") + f", {args.clock}, {scenario.level} level",
         )
-        deadline = None if args.duration is None else time.monotonic() + args.duration
-        while not stop.is_set() and all(p.poll() is None for p in procs.values()):
-            if deadline is not None and time.monotonic() >= deadline:
-                break
-            stop.wait(0.2)
-        ended = [name for name, p in procs.items() if p.poll() is not None]
-        if ended and not stop.is_set():
-            grace = time.monotonic() + SURVIVOR_GRACE_S
-            while time.monotonic() < grace and any(p.poll() is None for p in procs.values()):
-                stop.wait(0.05)
+        ended = _watch(procs, stop, args.duration)
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        for p in procs.values():
-            try:
-                p.wait(STOP_WAIT_S)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(5)
+        _stop_all(procs)
         signal.signal(signal.SIGINT, old)
         signal.signal(signal.SIGTERM, old_term)
     if ended:

@@ -19,6 +19,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -102,6 +103,105 @@ def join_logs(truth: np.ndarray, control: np.ndarray, n_control: int = len(CONTR
     return np.hstack([truth, ctrl])
 
 
+def _commands(
+    scenario: Scenario, port: int, sitl_port: int, timeout_s: float, tmp: Path, tlog_path: Path | None
+) -> tuple[list[str], list[str]]:
+    """The autopilot's and the simulator's command lines (without the inherited sockets and the extras)."""
+    common = [scenario.source, "--port", str(port), "--timeout", str(timeout_s), "--sensors", scenario.level]
+    common += ["--duration", repr(scenario.run.duration_s)]
+    ap_cmd = [sys.executable, "-m", "autopilot", scenario.source, "--port", str(port)]
+    ap_cmd += ["--timeout", str(timeout_s), "--connect-timeout", str(max(timeout_s, 30.0))]
+    ap_cmd += ["--log", str(tmp / "autopilot.npz"), "--sensors", scenario.level]
+    ap_cmd += ["--controller", scenario.controller.kind]  # the file's own, or a --controller override
+    ap_cmd += ["--sitl-port", str(sitl_port)]
+    sitl_cmd = [sys.executable, "-m", "sitl", *common, "--bind-port", str(sitl_port), "--log", str(tmp / "sitl.npz")]
+    if tlog_path is not None:
+        sitl_cmd += ["--tlog", str(tlog_path)]
+    return ap_cmd, sitl_cmd
+
+
+def _popen(cmd: list[str], out: BinaryIO, sock: socket.socket | None, preexec: Any) -> subprocess.Popen[bytes]:
+    """Start one child, its output to ``out``, inheriting ``sock`` (closed here once the child holds its copy)."""
+    try:
+        return subprocess.Popen(
+            cmd + (["--bind-fd", str(sock.fileno())] if sock is not None else []),
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=out,
+            preexec_fn=preexec,
+            pass_fds=(sock.fileno(),) if sock is not None else (),
+        )
+    finally:
+        if sock is not None:
+            sock.close()  # the child holds its own copy
+
+
+def _start(
+    ap_cmd: list[str], sitl_cmd: list[str], socks: tuple[socket.socket | None, socket.socket | None], tmp: Path
+) -> tuple[subprocess.Popen[bytes], subprocess.Popen[bytes]]:
+    """Start the autopilot, then the simulator; the autopilot is stopped if the simulator cannot start."""
+    ap_sock, sitl_sock = socks
+    preexec = die_with_parent()
+    with open(tmp / "autopilot.stderr", "wb") as ap_fh, open(tmp / "sitl.stderr", "wb") as sitl_fh:
+        try:
+            ap = _popen(ap_cmd, ap_fh, ap_sock, preexec)
+        except BaseException:
+            if sitl_sock is not None:
+                sitl_sock.close()
+            raise
+        try:
+            sitl = _popen(sitl_cmd, sitl_fh, sitl_sock, preexec)
+        except BaseException:
+            _stop(ap)
+            raise
+    return ap, sitl
+
+
+def _outcome(
+    s: Any, a: Any | None, ap: subprocess.Popen[bytes], tmp: Path, stats: dict[str, int]
+) -> tuple[RunOutcome, str]:
+    """The run's outcome from the simulator's log ``s`` and the autopilot's ``a`` (None: it left none)."""
+    outcome = RunOutcome(str(s["outcome"]))
+    detail = str(s["detail"])
+    if a is not None:
+        stats.update({f"autopilot_{k}": int(v) for k, v in zip(a["stats_keys"], a["stats"])})
+        ap_outcome = str(a["outcome"])
+        if outcome is RunOutcome.COMPLETED and ap_outcome != RunOutcome.COMPLETED.value:
+            outcome, detail = RunOutcome(ap_outcome), f"autopilot: {a['detail']}"
+        elif outcome is RunOutcome.PEER_LOST and ap_outcome == RunOutcome.FAILED.value:
+            # The autopilot stopped the run (its controller failed) and the simulator only saw it go.
+            outcome, detail = RunOutcome.FAILED, f"autopilot: {a['detail']}"
+    elif outcome is RunOutcome.COMPLETED or ap.returncode not in (0, None, -signal.SIGTERM):
+        # No log: it never ran (a bad option, a port taken...): what it said is the reason, not the SITL's.
+        said = _tail(tmp / "autopilot.stderr", 300).strip().splitlines()
+        outcome = RunOutcome.FAILED
+        detail = f"autopilot exited {ap.returncode} without a log: {said[-1] if said else ''}"
+    return outcome, detail
+
+
+def _collect(scenario: Scenario, tmp: Path, sitl: subprocess.Popen[bytes], ap: subprocess.Popen[bytes]) -> RunRecord:
+    """The two logs joined on ``t``, with the run's outcome and both processes' link counters."""
+    hil = scenario.sensors.hil
+    columns = HIL_COLUMNS if hil else COLUMNS
+    n_control = len(CONTROL_COLUMNS) + (len(ESTIMATE_COLUMNS) if hil else 0)
+    sitl_log, ap_log = tmp / "sitl.npz", tmp / "autopilot.npz"
+    if not sitl_log.exists():
+        msg = _tail(tmp / "sitl.stderr").strip().splitlines()
+        raise TwoProcessError(f"sitl exited {sitl.returncode} without a log: {msg[-1] if msg else ''}")
+    s = np.load(sitl_log)
+    truth = s["truth"]
+    a = np.load(ap_log) if ap_log.exists() else None
+    control = a["control"] if a is not None else np.zeros((0, 1 + n_control))
+    stats = {f"sitl_{k}": int(v) for k, v in zip(s["stats_keys"], s["stats"])}
+    outcome, detail = _outcome(s, a, ap, tmp, stats)
+    assert truth.shape[1] == 1 + len(TRUTH_COLUMNS)
+    table = join_logs(truth, control, n_control)
+    extra: dict[str, object] = {"link": stats, "mode": "two-process lockstep"}
+    if hil:
+        extra.update(sensors="hil", position_source=scenario.sensors.suite.position_source.value)
+    return RunRecord(scenario, table, outcome, detail, extra=extra, columns=columns)
+
+
 def run_two_process(
     scenario: Scenario,
     *,
@@ -125,9 +225,6 @@ def run_two_process(
     """
     if not scenario.source:
         raise TwoProcessError(f"scenario {scenario.name!r} has no source file to hand to the processes")
-    hil = scenario.sensors.hil
-    columns = HIL_COLUMNS if hil else COLUMNS
-    n_control = len(CONTROL_COLUMNS) + (len(ESTIMATE_COLUMNS) if hil else 0)
     # Both sockets are bound here and inherited: no other process can take either port in between.
     ap_sock = bound_udp_socket() if port is None else None
     if ap_sock is not None:
@@ -135,60 +232,13 @@ def run_two_process(
     sitl_sock = bound_udp_socket() if sitl_port is None else None
     if sitl_sock is not None:
         sitl_port = int(sitl_sock.getsockname()[1])
+    assert port is not None and sitl_port is not None
     budget = wall_timeout_s if wall_timeout_s is not None else LOCKSTEP_WALL_MARGIN_S + 2.0 * scenario.run.duration_s
     with run_folder() as tmp:
-        sitl_log, ap_log = tmp / "sitl.npz", tmp / "autopilot.npz"
-        common = [scenario.source, "--port", str(port), "--timeout", str(timeout_s), "--sensors", scenario.level]
-        common += ["--duration", repr(scenario.run.duration_s)]
-        ap_cmd = [sys.executable, "-m", "autopilot", scenario.source, "--port", str(port)]
-        ap_cmd += ["--timeout", str(timeout_s), "--connect-timeout", str(max(timeout_s, 30.0)), "--log", str(ap_log)]
-        ap_cmd += ["--sensors", scenario.level]
-        ap_cmd += ["--controller", scenario.controller.kind]  # the file's own, or a --controller override
-        ap_cmd += ["--sitl-port", str(sitl_port)]
-        if ap_sock is not None:
-            ap_cmd += ["--bind-fd", str(ap_sock.fileno())]
+        ap_cmd, sitl_cmd = _commands(scenario, port, sitl_port, timeout_s, tmp, tlog_path)
         ap_cmd += extra_autopilot_args or []
-        sitl_cmd = [sys.executable, "-m", "sitl", *common, "--bind-port", str(sitl_port), "--log", str(sitl_log)]
-        if sitl_sock is not None:
-            sitl_cmd += ["--bind-fd", str(sitl_sock.fileno())]
-        if tlog_path is not None:
-            sitl_cmd += ["--tlog", str(tlog_path)]
         sitl_cmd += extra_sitl_args or []
-        ap_out, sitl_out = tmp / "autopilot.stderr", tmp / "sitl.stderr"
-        preexec = die_with_parent()
-        with open(ap_out, "wb") as ap_fh, open(sitl_out, "wb") as sitl_fh:
-            try:
-                ap = subprocess.Popen(
-                    ap_cmd,
-                    stdin=subprocess.DEVNULL,
-                    stdout=subprocess.DEVNULL,
-                    stderr=ap_fh,
-                    preexec_fn=preexec,
-                    pass_fds=(ap_sock.fileno(),) if ap_sock is not None else (),
-                )
-            except BaseException:
-                for sock in (ap_sock, sitl_sock):
-                    if sock is not None:
-                        sock.close()
-                raise
-            finally:
-                if ap_sock is not None:
-                    ap_sock.close()  # the child holds its own copy
-            try:
-                sitl = subprocess.Popen(
-                    sitl_cmd,
-                    stdin=subprocess.DEVNULL,
-                    stdout=subprocess.DEVNULL,
-                    stderr=sitl_fh,
-                    preexec_fn=preexec,
-                    pass_fds=(sitl_sock.fileno(),) if sitl_sock is not None else (),
-                )
-            except BaseException:
-                _stop(ap)
-                raise
-            finally:
-                if sitl_sock is not None:
-                    sitl_sock.close()  # the child holds its own copy
+        ap, sitl = _start(ap_cmd, sitl_cmd, (ap_sock, sitl_sock), tmp)
         try:
             try:
                 _wait_sitl(sitl, ap, budget)
@@ -196,6 +246,7 @@ def run_two_process(
             except subprocess.TimeoutExpired:
                 _stop(sitl)
                 _stop(ap)
+                columns = HIL_COLUMNS if scenario.sensors.hil else COLUMNS
                 return RunRecord(
                     scenario,
                     np.zeros((0, len(columns))),
@@ -206,32 +257,4 @@ def run_two_process(
         finally:
             _stop(sitl)
             _stop(ap)
-        if not sitl_log.exists():
-            msg = _tail(sitl_out).strip().splitlines()
-            raise TwoProcessError(f"sitl exited {sitl.returncode} without a log: {msg[-1] if msg else ''}")
-        s = np.load(sitl_log)
-        truth = s["truth"]
-        control = np.load(ap_log)["control"] if ap_log.exists() else np.zeros((0, 1 + n_control))
-        outcome = RunOutcome(str(s["outcome"]))
-        detail = str(s["detail"])
-        stats = {f"sitl_{k}": int(v) for k, v in zip(s["stats_keys"], s["stats"])}
-        if ap_log.exists():
-            a = np.load(ap_log)
-            stats.update({f"autopilot_{k}": int(v) for k, v in zip(a["stats_keys"], a["stats"])})
-            ap_outcome = str(a["outcome"])
-            if outcome is RunOutcome.COMPLETED and ap_outcome != RunOutcome.COMPLETED.value:
-                outcome, detail = RunOutcome(ap_outcome), f"autopilot: {a['detail']}"
-            elif outcome is RunOutcome.PEER_LOST and ap_outcome == RunOutcome.FAILED.value:
-                # The autopilot stopped the run (its controller failed) and the simulator only saw it go.
-                outcome, detail = RunOutcome.FAILED, f"autopilot: {a['detail']}"
-        elif outcome is RunOutcome.COMPLETED or ap.returncode not in (0, None, -signal.SIGTERM):
-            # No log: it never ran (a bad option, a port taken...): what it said is the reason, not the SITL's.
-            said = _tail(ap_out, 300).strip().splitlines()
-            outcome = RunOutcome.FAILED
-            detail = f"autopilot exited {ap.returncode} without a log: {said[-1] if said else ''}"
-        assert truth.shape[1] == 1 + len(TRUTH_COLUMNS)
-        table = join_logs(truth, control, n_control)
-        extra: dict[str, object] = {"link": stats, "mode": "two-process lockstep"}
-        if hil:
-            extra.update(sensors="hil", position_source=scenario.sensors.suite.position_source.value)
-        return RunRecord(scenario, table, outcome, detail, extra=extra, columns=columns)
+        return _collect(scenario, tmp, sitl, ap)

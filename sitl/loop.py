@@ -22,7 +22,7 @@ the measured state; the truth stays in this process's log.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -73,6 +73,59 @@ class CommandLink(Protocol):
         """The transport's counters (received, malformed, ...), in the order the report prints them."""
 
 
+class TruthLog:
+    """The plant's truth and inputs, a row a step: what every simulator loop keeps for its log (``record``)."""
+
+    def __init__(self, record: bool = True) -> None:
+        self.rows = RowLog(1 + len(TRUTH_COLUMNS), block_rows=RowLog.LOOP_BLOCK_ROWS)
+        self.record = record
+
+    def add(self, truth: VehicleState, inputs: MotorInputs) -> None:
+        if self.record:
+            self.rows.append(truth_row(truth.time_us, truth, inputs))
+
+    def save(self, path: Path, result: ProcessResult) -> None:
+        save_run_log(path, "truth", self.rows, 1 + len(TRUTH_COLUMNS), result)
+
+
+def step_plant(sim: Simulator, command: MotorCommand, log: TruthLog) -> MotorInputs:
+    """One step of the plant under ``command``, logged with the truth it started from."""
+    truth = sim.truth
+    inputs = sim.advance(command)
+    log.add(truth, inputs)
+    return inputs
+
+
+def unit_speeds(sim: Simulator, units: Sequence[float]) -> tuple[float, float, float, float]:
+    """The rotor speeds of four motor outputs u in [0, 1], by the airframe's command map (``speed``, ``thrust``)."""
+    p = sim.model.params
+    w, top = p.airframe.speed_from_normalized, p.omega_max_rad_s
+    return (w(units[0], top), w(units[1], top), w(units[2], top), w(units[3], top))
+
+
+def run_steps(
+    steps: int | None, should_stop: Callable[[], bool], step: Callable[[int], bool]
+) -> tuple[RunOutcome, str, int]:
+    """The loop of a simulator driven by another flight stack: ``step(k)`` until ``steps`` of them stepped.
+
+    ``step`` returns whether it stepped the plant (an answer to a repeated frame does not); it raises
+    :class:`PeerLost` (the flight stack went) or :class:`sitl.model.ModelDiverged`.  The outcome, why,
+    and the steps done.
+    """
+    k = 0
+    try:
+        while steps is None or k < steps:
+            if should_stop():
+                return RunOutcome.INTERRUPTED, "stopped by a signal", k
+            if step(k):
+                k += 1
+    except ModelDiverged as exc:
+        return RunOutcome.DIVERGED, str(exc), k
+    except PeerLost as exc:
+        return RunOutcome.PEER_LOST, str(exc), k
+    return RunOutcome.COMPLETED, "", k
+
+
 @dataclass
 class SitlConfig:
     clock: ClockMode = ClockMode.LOCKSTEP
@@ -105,8 +158,7 @@ class SimulatorLoop:
         self.config = config
         self.clock = clock
         self.stop = stop
-        self.rows = RowLog(1 + len(TRUTH_COLUMNS), block_rows=RowLog.LOOP_BLOCK_ROWS)
-        self.record = True  # keep the per-step truth log (off for open-ended runs without --log)
+        self.log = TruthLog()  # its ``record``: off for open-ended runs without --log
         self.esc_timeouts = 0
         self.lag_resets = 0
         self.throttle_pct = 0
@@ -123,8 +175,7 @@ class SimulatorLoop:
     def _record(self, truth: VehicleState, inputs: MotorInputs) -> None:
         if self._u1_max_n > 0.0:
             self.throttle_pct = int(max(0.0, min(100.0, 100.0 * inputs.u1_n / self._u1_max_n)))
-        if self.record:
-            self.rows.append(truth_row(truth.time_us, truth, inputs))
+        self.log.add(truth, inputs)
 
     def _stopping(self) -> bool:
         return self.stop is not None and self.stop.requested
@@ -262,4 +313,4 @@ class SimulatorLoop:
             # else: late by less than max_lag_s; step at once to catch up with the wall clock
 
     def save(self, path: Path, result: ProcessResult) -> None:
-        save_run_log(path, "truth", self.rows, 1 + len(TRUTH_COLUMNS), result)
+        self.log.save(path, result)

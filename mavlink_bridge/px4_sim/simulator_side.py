@@ -26,18 +26,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from dscquad.airframe import Airframe
 from dscquad.conventions import euler_to_quaternion
 from dscquad.geo import GeoOrigin
-from dscquad.log_schema import TRUTH_COLUMNS, truth_row
-from dscquad.runtime import RowLog
 from dscquad.sensor_types import SensorSamples
 from dscquad.types import MotorCommand, RunOutcome, VehicleState
 from mavlink_bridge import mavlink
 from mavlink_bridge.px4_sim import messages
 from mavlink_bridge.px4_sim.stream import MavStream, PeerGone
 from mavlink_bridge.sensor_codec import SensorFramer
-from sitl.model import ModelDiverged
+from sitl.loop import PeerLost, TruthLog, run_steps, step_plant, unit_speeds
 from sitl.simulator import Simulator
 
 MG_PER_M_S2 = 1000.0 / 9.80665
@@ -98,31 +95,26 @@ class Px4SimulatorSide:
         self.steps = steps
         self.timeout_s = timeout_s
         self.should_stop = should_stop
-        p = sim.model.params
-        self.airframe: Airframe = p.airframe
-        self.omega_max = p.omega_max_rad_s
         self.framer = SensorFramer(1, mavlink.MAV_COMP_ID_PERIPHERAL)
         self.command: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self.stats = {"controls": 0, "refused": 0, "disarmed": 0, "not_lockstep": 0, "extra": 0, "other": 0}
-        self.rows = RowLog(1 + len(TRUTH_COLUMNS), block_rows=RowLog.LOOP_BLOCK_ROWS)
-        self.record = record
+        self.log = TruthLog(record)
+        self.rows = self.log.rows
         self._pending: list[Any] = []
 
     def run(self) -> SimulatorRun:
-        k = 0
+        outcome, detail, k = run_steps(self.steps, self.should_stop, self._next)
+        return self._end(outcome, detail, k)
+
+    def _next(self, k: int) -> bool:
+        """One step (the loop is :func:`sitl.loop.run_steps`); the flight stack gone or silent is PeerLost."""
         try:
-            while self.steps is None or k < self.steps:
-                if self.should_stop():
-                    return self._end(RunOutcome.INTERRUPTED, "stopped by a signal", k)
-                self._step()
-                k += 1
+            self._step()
         except PeerGone as exc:
-            return self._end(RunOutcome.PEER_LOST, f"the flight stack went away at step {k}: {exc}", k)
+            raise PeerLost(f"the flight stack went away at step {k}: {exc}") from None
         except TimeoutError as exc:
-            return self._end(RunOutcome.PEER_LOST, f"{exc} at step {k}", k)
-        except ModelDiverged as exc:
-            return self._end(RunOutcome.DIVERGED, str(exc), k)
-        return self._end(RunOutcome.COMPLETED, "", k)
+            raise PeerLost(f"{exc} at step {k}") from None
+        return True
 
     def _end(self, outcome: RunOutcome, detail: str, steps: int) -> SimulatorRun:
         stats = dict(self.stats, malformed=self.stream.malformed, received=self.stream.received, sent=self.stream.sent)
@@ -139,9 +131,7 @@ class Px4SimulatorSide:
             self.stream.send_bytes(self.framer.hil_sensor(truth.time_us, samples))
         if samples.imu is not None:
             self._await_controls()
-        inputs = sim.advance(MotorCommand(truth.time_us, *self.command))
-        if self.record:
-            self.rows.append(truth_row(truth.time_us, truth, inputs))
+        step_plant(sim, MotorCommand(truth.time_us, *self.command), self.log)
 
     def _await_controls(self) -> None:
         """Lockstep: block (bounded) until one HIL_ACTUATOR_CONTROLS answers the tick just sent."""
@@ -174,10 +164,4 @@ class Px4SimulatorSide:
             self.stats["disarmed"] += 1
             self.command = (0.0, 0.0, 0.0, 0.0)
             return
-        w = self.airframe.speed_from_normalized
-        self.command = (
-            w(u[0], self.omega_max),
-            w(u[1], self.omega_max),
-            w(u[2], self.omega_max),
-            w(u[3], self.omega_max),
-        )
+        self.command = unit_speeds(self.sim, u)

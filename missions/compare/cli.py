@@ -26,7 +26,7 @@ from pathlib import Path
 
 from autopilot.control.registry import KINDS, label
 from dscquad.parameters import ParamError
-from missions.cli import add_sensors_option
+from missions.options import add_sensors_option
 from missions.compare.disturbance_table import disturbance_blocks, disturbance_json, disturbance_paths
 from missions.compare.figures import draw
 from missions.compare.flights import fly_all, in_process_timed_transport, two_process_timed_transport

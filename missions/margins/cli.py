@@ -22,7 +22,7 @@ from dscquad.runtime import atomic_write_text
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from missions.cli import add_controller_option
+    from missions.options import add_controller_option
 
     ap = argparse.ArgumentParser(prog="dscquad margins", description=__doc__.split("\n\n")[0])
     ap.add_argument("scenario", help="a built-in scenario name or a path to a .toml file")

@@ -175,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         file=sys.stderr,
         flush=True,
     )
-    proc.record = args.log is not None
+    proc.log.record = args.log is not None
     with link:
         result = proc.run()
     if tlog is not None:

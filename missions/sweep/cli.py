@@ -14,7 +14,7 @@ from pathlib import Path
 
 from autopilot.control.registry import scalar_path_note
 from dscquad.parameters import ParamError
-from missions.cli import add_controller_option
+from missions.options import add_controller_option
 from missions.sweep.execute import SweepError, SweepInterrupted, SweepResult, run_sweep, runs_per_hour
 from missions.sweep.paths import describe
 from missions.sweep.spec import Engine, SweepSpec, load_spec
