@@ -281,15 +281,7 @@ class AutopilotLink:
                 self.link.send(hb, self.peer)
 
     def stats(self) -> dict[str, int]:
-        s = self.link.stats
-        return {
-            "received": s.received,
-            "malformed": s.malformed,
-            "unexpected": s.unexpected,
-            "stale": s.stale,
-            "foreign": s.foreign,
-            "sent": s.sent,
-        }
+        return self.link.stats.report()
 
     def sensor_stats(self) -> dict[str, int]:
         return {"duplicate_samples": self.assembler.duplicates} if self.level is SensorLevel.HIL else {}

@@ -74,6 +74,17 @@ class LinkStats:
     sent: int = 0
     send_errors: int = 0
 
+    def report(self) -> dict[str, int]:
+        """The counters a process's result reports, in the order it prints them (send errors are not)."""
+        return {
+            "received": self.received,
+            "malformed": self.malformed,
+            "unexpected": self.unexpected,
+            "stale": self.stale,
+            "foreign": self.foreign,
+            "sent": self.sent,
+        }
+
 
 def parse_address(text: str, loopback_only: bool = True) -> Address:
     """``HOST:PORT`` (as MAVProxy's ``--out``) to an address tuple.

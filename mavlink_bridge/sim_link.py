@@ -158,12 +158,4 @@ class SimLink:
             self.link.send(hb, self.autopilot, *self.mirror)
 
     def stats(self) -> dict[str, int]:
-        s = self.link.stats
-        return {
-            "received": s.received,
-            "malformed": s.malformed,
-            "unexpected": s.unexpected,
-            "stale": s.stale,
-            "foreign": s.foreign,
-            "sent": s.sent,
-        }
+        return self.link.stats.report()

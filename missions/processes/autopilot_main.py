@@ -44,6 +44,7 @@ from mavlink_bridge.link import (
 )
 from missions.build import controller_name, estimated_flight, estimated_vehicle, flight_core
 from missions.build import vehicle as build_vehicle
+from missions.options import add_controller_option
 from missions.scenario import Scenario, ScenarioError, load_scenario, with_controller
 
 
@@ -52,12 +53,7 @@ def build_parser(prog: str = "dscquad autopilot") -> argparse.ArgumentParser:
         prog=prog, description="The flight-controller process: the scenario's controller (the paper's SMC/DSC cascade)."
     )
     ap.add_argument("scenario", help="built-in scenario name or path to a .toml file (reference, gains, nominal model)")
-    ap.add_argument(
-        "--controller",
-        default=None,
-        help="fly this controller instead of the scenario's: dsc, backstepping, pid, python:module:Class "
-        "or python:file.py:Class (docs/controllers.md)",
-    )
+    add_controller_option(ap)
     ap.add_argument(
         "--step-budget",
         type=cliargs.nonnegative_seconds,
