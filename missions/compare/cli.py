@@ -26,7 +26,6 @@ from pathlib import Path
 
 from autopilot.control.registry import KINDS, label
 from dscquad.parameters import ParamError
-from missions.options import add_sensors_option
 from missions.compare.disturbance_table import disturbance_blocks, disturbance_json, disturbance_paths
 from missions.compare.figures import draw
 from missions.compare.flights import fly_all, in_process_timed_transport, two_process_timed_transport
@@ -37,6 +36,7 @@ from missions.compare.robustness import run_robustness
 from missions.compare.tuned import REPO_TUNED_DIR, TunedCase, tuned_blocks, tuned_json, write_tuned
 from missions.compare.verdicts import Verdict, all_verdicts
 from missions.controller_choice import check_kind
+from missions.options import add_sensors_option
 from missions.replay.flights import ReplayError, Transport, default_names
 from missions.scenario import load_scenario, resolve
 

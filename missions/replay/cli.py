@@ -10,8 +10,8 @@ from dscquad import cliargs
 from dscquad.parameters import ParamError
 from dscquad.runtime import Interrupted, interrupt_on_signals
 from dscquad.types import RunOutcome
-from missions.options import add_controller_option, add_sensors_option
 from missions.controller_choice import check_kind
+from missions.options import add_controller_option, add_sensors_option
 from missions.replay.flights import (
     ReplayError,
     Transport,

@@ -10,7 +10,12 @@ import pytest
 
 from mavlink_bridge.gcs import api_port_problem
 
-PROGRAMS = {"run": "missions.cli", "fly": "missions.fly", "sitl": "missions.processes.sitl_main", "autopilot": "missions.processes.autopilot_main"}
+PROGRAMS = {
+    "run": "missions.cli",
+    "fly": "missions.fly",
+    "sitl": "missions.processes.sitl_main",
+    "autopilot": "missions.processes.autopilot_main",
+}
 
 
 def call(program: str, *args: str) -> int:
