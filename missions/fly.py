@@ -87,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--clock", type=ClockMode, choices=list(ClockMode), default=ClockMode.LOCKSTEP, help="simulator clock"
     )
     ap.add_argument("--in-process", action="store_true", help="simulator and autopilot in this process")
-    from missions.options import add_sensors_option
+    from missions.options import add_controller_option, add_sensors_option
 
     add_sensors_option(ap)
     ap.add_argument("--count", type=int, default=1, help="vehicles to start (instances --instance.., default 1)")
@@ -95,13 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--dialect", choices=("px4", "ardupilot"), default="px4", help="speak as PX4 (default) or ArduCopter"
     )
-    ap.add_argument(
-        "--controller",
-        default=None,
-        metavar="KIND",
-        help="fly this controller instead of the scenario's: dsc, backstepping, pid, python:module:Class or "
-        "python:file.py:Class (docs/controllers.md)",
-    )
+    add_controller_option(ap)
     ap.add_argument(
         "--step-budget",
         type=cliargs.nonnegative_seconds,

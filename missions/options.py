@@ -6,17 +6,15 @@ import argparse
 
 from dscquad.types import SensorLevel
 
+SENSORS_HELP = (
+    "state: the autopilot gets the 12 states (the paper); hil: it gets what the sensors measure and "
+    "estimates (default: the scenario's [sensors] level, state unless it says otherwise)"
+)
 
-def add_sensors_option(ap: argparse.ArgumentParser) -> None:
+
+def add_sensors_option(ap: argparse.ArgumentParser, help: str = SENSORS_HELP) -> None:
     """``--sensors state|hil``: the sensor level, overriding the scenario's ``[sensors] level``."""
-    ap.add_argument(
-        "--sensors",
-        type=SensorLevel,
-        choices=list(SensorLevel),
-        default=None,
-        help="state: the autopilot gets the 12 states (the paper); hil: it gets what the sensors measure and "
-        "estimates (default: the scenario's [sensors] level, state unless it says otherwise)",
-    )
+    ap.add_argument("--sensors", type=SensorLevel, choices=list(SensorLevel), default=None, help=help)
 
 
 def add_controller_option(ap: argparse.ArgumentParser) -> None:

@@ -44,7 +44,7 @@ from mavlink_bridge.link import (
 )
 from missions.build import controller_name, estimated_flight, estimated_vehicle, flight_core
 from missions.build import vehicle as build_vehicle
-from missions.options import add_controller_option
+from missions.options import add_controller_option, add_sensors_option
 from missions.scenario import Scenario, ScenarioError, load_scenario, with_controller
 
 
@@ -119,12 +119,9 @@ def build_parser(prog: str = "dscquad autopilot") -> argparse.ArgumentParser:
         help="sign with this vehicle's key derived from --signing-key and the system id "
         "(mavlink_bridge.signing.vehicle_key; what fly --count N does)",
     )
-    ap.add_argument(
-        "--sensors",
-        type=SensorLevel,
-        choices=list(SensorLevel),
-        default=None,
-        help="state: fly on the 12 states (ODOMETRY); hil: estimate from HIL_SENSOR/HIL_GPS/vision "
+    add_sensors_option(
+        ap,
+        "state: fly on the 12 states (ODOMETRY); hil: estimate from HIL_SENSOR/HIL_GPS/vision "
         "(default: the scenario's)",
     )
     gcs.add_argument("--sysid", type=int, default=None, help="MAVLink system id (default: instance + 1, as PX4 SITL)")

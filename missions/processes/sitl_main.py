@@ -19,7 +19,7 @@ from dscquad import cliargs
 from dscquad.clock import WallClock
 from dscquad.geo import GeoOrigin
 from dscquad.runtime import AtomicFile, StopSignal
-from dscquad.types import ClockMode, RunOutcome, SensorLevel
+from dscquad.types import ClockMode, RunOutcome
 from mavlink_bridge import codec
 from mavlink_bridge.link import (
     DEFAULT_HOST,
@@ -36,6 +36,7 @@ from mavlink_bridge.sim_link import SimLink
 from mavlink_bridge.tlog_view import GcsTlogRecorder
 from missions.build import simulator
 from missions.interop_sitl import sitl_main
+from missions.options import add_sensors_option
 from missions.scenario import ScenarioError, load_scenario
 from sitl.loop import SimulatorLoop, SitlConfig
 
@@ -88,12 +89,9 @@ def build_parser(prog: str = "dscquad sitl") -> argparse.ArgumentParser:
     )
     ap.add_argument("--ground", action="store_true", help="add a ground plane at down = 0 (not in the paper)")
     ap.add_argument("--log", type=cliargs.output_file, default=None, help="write the ground-truth log (.npz) here")
-    ap.add_argument(
-        "--sensors",
-        type=SensorLevel,
-        choices=list(SensorLevel),
-        default=None,
-        help="state: send the 12 states (ODOMETRY); hil: send what the sensors measure (default: the scenario's)",
+    add_sensors_option(
+        ap,
+        "state: send the 12 states (ODOMETRY); hil: send what the sensors measure (default: the scenario's)",
     )
     ap.add_argument("--home", default=None, help="LAT,LON,ALT of the local origin for the GNSS (default: PX4 SITL's)")
     ap.add_argument(
