@@ -27,8 +27,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PROGRAMS = {
     "run": "missions.cli",
     "fly": "missions.fly",
-    "sitl": "sitl.process",
-    "autopilot": "autopilot.process",
+    "sitl": "missions.processes.sitl_main",
+    "autopilot": "missions.processes.autopilot_main",
     "replay": "missions.replay.cli",
     "sweep": "missions.sweep.cli",
 }
