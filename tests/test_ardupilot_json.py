@@ -63,7 +63,8 @@ class ArduPilot:
         data, _ = self.sock.recvfrom(65535)
         text = data.decode()
         assert text.startswith("\n") and text.endswith("\n") and text.count("\n") == 2
-        return json.loads(text)
+        doc: dict[str, Any] = json.loads(text)
+        return doc
 
     def silent(self, timeout_s: float = 0.3) -> bool:
         self.sock.settimeout(timeout_s)

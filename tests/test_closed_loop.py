@@ -35,7 +35,10 @@ def linear_prediction(a: float, g: AxisGains) -> float:
 
 def exact_prediction(a: float, g: AxisGains) -> float:
     """Steady error under disturbance a with eq. 13 in full (S = lam e, e' = 0)."""
-    return brentq(lambda e: g.eta1 * math.tanh(g.c * g.lam * e / 2.0) + g.eta2 * g.lam * e - a, -10.0, 10.0, xtol=1e-15)
+    def residual(e: float) -> float:
+        return g.eta1 * math.tanh(g.c * g.lam * e / 2.0) + g.eta2 * g.lam * e - a
+
+    return float(brentq(residual, -10.0, 10.0, xtol=1e-15))
 
 
 def test_the_six_paper_cases_are_built_in():

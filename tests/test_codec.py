@@ -90,12 +90,15 @@ def odometry_frame(seq: int = 0, **overrides: object) -> bytes:
     msg = codec.state_message(states(1)[2])
     for name, value in overrides.items():
         setattr(msg, name, value)
-    return msg.pack(pymavlink_sender(SIM_SYSID, SIM_COMPID, seq))
+    frame: bytes = msg.pack(pymavlink_sender(SIM_SYSID, SIM_COMPID, seq))
+    return frame
 
 
 def command_frame() -> bytes:
     cmd = MotorCommand(123_456, 100.0, 200.0, 300.0, 400.0)
-    return codec.CommandCodec(FULL_SCALE).message(cmd).pack(pymavlink_sender(AUTOPILOT_SYSID, AUTOPILOT_COMPID, 0))
+    sender = pymavlink_sender(AUTOPILOT_SYSID, AUTOPILOT_COMPID, 0)
+    frame: bytes = codec.CommandCodec(FULL_SCALE).message(cmd).pack(sender)
+    return frame
 
 
 def with_crc(frame: bytearray, extra: int) -> bytes:

@@ -44,7 +44,7 @@ class Flight:
 
     def error(self) -> np.ndarray:
         """estimate - truth per state (yaw wrapped), rows = steps."""
-        e = self.estimate - self.truth
+        e: np.ndarray = self.estimate - self.truth
         e[:, 5] = (e[:, 5] + math.pi) % (2 * math.pi) - math.pi
         return e
 

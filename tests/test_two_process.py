@@ -310,13 +310,15 @@ def garbage_command(time_us: int) -> MotorCommand:
 def odometry_with_frame(frame_id: int) -> bytes:
     msg = codec.state_message(GARBAGE_STATE._replace(time_us=2_000))
     msg.frame_id = msg.child_frame_id = frame_id
-    return msg.pack(mavlink.MAVLink(None, srcSystem=SIM_SYSID, srcComponent=SIM_COMPID))
+    frame: bytes = msg.pack(mavlink.MAVLink(None, srcSystem=SIM_SYSID, srcComponent=SIM_COMPID))
+    return frame
 
 
 def heartbeat(status: int, outcome: RunOutcome = RunOutcome.COMPLETED) -> bytes:
     hb = codec.heartbeat(status)
     hb.custom_mode = outcome.wire_code
-    return hb.pack(mavlink.MAVLink(None, srcSystem=SIM_SYSID, srcComponent=SIM_COMPID))
+    frame: bytes = hb.pack(mavlink.MAVLink(None, srcSystem=SIM_SYSID, srcComponent=SIM_COMPID))
+    return frame
 
 
 def junk_frames(full_scale: float) -> dict[str, bytes]:

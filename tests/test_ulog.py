@@ -28,7 +28,8 @@ def _read(path: Path) -> Any:
 
 
 def _topic(log: Any, name: str) -> dict[str, np.ndarray]:
-    return log.get_dataset(name).data
+    data: dict[str, np.ndarray] = log.get_dataset(name).data
+    return data
 
 
 def _at(ts: dict[str, np.ndarray], t_us: np.ndarray) -> np.ndarray:
