@@ -447,6 +447,63 @@ def test_three_sensor_level_sorties_in_a_row_each_land_within_2_s_of_touchdown_a
         assert math.hypot(e.north_m - landed.north_m, e.east_m - landed.east_m) < 0.05
 
 
+def test_three_sensor_level_sorties_at_a_ground_stations_pace_each_land_within_2_s_of_touchdown():
+    """The sorties as MAVSDK flies them (tests/test_gcs_clients.py), in lockstep: wait until armable, arm, take off,
+    land once 2.2 m is passed, each after a pause (a client's latency on a loaded machine, in simulation time).  At
+    this pace a land detector that called 0.5 m/s of horizontal estimate motion "moving" never landed the second
+    sortie: after the touchdown the estimate slid at up to 0.9 m/s, maybe-landed kept resetting, the controller took
+    the airframe back on the ground and rocked it (the rigid contact levelling it unfelt by the gyro), and the
+    estimate ran off below the ground at 2-3 m/s (as MAVSDK saw it in real time).  Each touchdown must be detected
+    within 2 s and the estimate be still on the ground after the vehicle disarmed itself.  The mechanism itself is
+    pinned in tests/test_land_detector.py; this flight shows it end to end."""
+    first_arm_s, arm_after_s, takeoff_after_s, land_after_s = 4.052, 1.740, 0.347, 1.105
+    sc = load_scenario("nominal").with_level("hil")
+    sim = simulator(sc, ground_down_m=0.0)
+    v = vehicle(sc)
+    nav = estimated_vehicle(sc, v)
+    dt = sc.run.dt_s
+
+    def fly(seconds: float, until=None) -> bool:
+        for _ in range(round(seconds / dt)):
+            nav.step(sim.time_us, sim.sample())
+            sim.advance(v.last_output.command)  # type: ignore[union-attr]
+            v.drain_events()
+            if until is not None and until():
+                return True
+        return until is None
+
+    def estimate():
+        e = nav.last_estimate
+        assert e is not None
+        return e
+
+    fly(first_arm_s)
+    delays = []
+    for sortie in range(3):
+        assert fly(20.0, lambda: v.position_ok and not v.prearm_failures()), f"sortie {sortie}: not armable"
+        fly(arm_after_s)
+        assert v.arm().ok, v.prearm_failures()
+        fly(takeoff_after_s)
+        assert v.takeoff().ok
+        home = v.home
+        assert home is not None
+        assert fly(20.0, lambda h=home.down_m - 2.2: estimate().down_m < h), f"sortie {sortie}: no climb"
+        fly(land_after_s)
+        assert v.land().ok
+        assert fly(30.0, lambda: sim.model.on_ground), f"sortie {sortie}: no touchdown"
+        touchdown_us = sim.time_us
+        landed = fly(10.0, lambda: v.landed)
+        e = estimate()
+        ran_off = f"estimate down {e.down_m:+.2f} m, {e.v_down_m_s:+.2f} m/s"
+        assert landed, f"sortie {sortie}: not landed 10 s after touchdown, {ran_off}"
+        delays.append((sim.time_us - touchdown_us) * 1e-6)
+        assert fly(10.0, lambda: not v.armed), f"sortie {sortie}: not disarmed"
+        fly(3.0)
+        e = estimate()
+        assert math.hypot(e.v_north_m_s, e.v_east_m_s, e.v_down_m_s) < 0.05, f"sortie {sortie}: estimate moving"
+    assert all(d < 2.0 for d in delays), delays
+
+
 # ------------------------------------------------------------------ dscquad fly at sensor level, flown by MAVSDK
 
 

@@ -1,7 +1,8 @@
 """The land detector: whether the vehicle is on the ground, from its motion and its thrust (PX4's land_detector).
 
 Landed is declared when the vehicle is nearly still (|v_down| < 0.3 m/s,
-horizontal speed < 0.5 m/s) with a thrust under 35 % of its weight for
+horizontal speed < 1.5 m/s, PX4's ``LNDMC_XY_VEL_MAX``: an estimate slides by
+up to 0.9 m/s just after a touchdown, docs/sensor_level.md) with a thrust under 35 % of its weight for
 :attr:`LandDetector.TRIGGER_S`; take-off when, armed and flying, it has risen
 0.2 m above the ground it last stood on.
 
@@ -40,6 +41,10 @@ class LandDetector:
     LANDED_THRUST_FRACTION = 0.35
     #: Without a valid velocity estimate: how long the low thrust alone must hold (chosen, 2 x TRIGGER_S).
     DEAD_RECKONING_TRIGGER_S = 1.0
+    #: |v_down| below this counts as not moving vertically, m/s.
+    VERTICAL_SPEED_MAX_M_S = 0.3
+    #: Horizontal speed below this counts as not moving horizontally, m/s (PX4 LNDMC_XY_VEL_MAX, default 1.5).
+    HORIZONTAL_SPEED_MAX_M_S = 1.5
 
     def __init__(self) -> None:
         self.landed = True
@@ -79,7 +84,10 @@ class LandDetector:
                 return Transition.TAKEOFF
             return None
         if velocity_valid:
-            still = abs(s.v_down_m_s) < 0.3 and math.hypot(s.v_north_m_s, s.v_east_m_s) < 0.5
+            still = (
+                abs(s.v_down_m_s) < self.VERTICAL_SPEED_MAX_M_S
+                and math.hypot(s.v_north_m_s, s.v_east_m_s) < self.HORIZONTAL_SPEED_MAX_M_S
+            )
             trigger_s = self.TRIGGER_S
         else:
             still, trigger_s = True, self.DEAD_RECKONING_TRIGGER_S
