@@ -16,19 +16,26 @@ def at(t_s: float, down_m: float, v_north_m_s: float = 0.0, v_down_m_s: float = 
 
 
 def flying_detector() -> LandDetector:
-    """Armed on the ground at 0 m, then risen 1 m: flying."""
+    """Armed on the ground at 0 m, risen 1 m (flying), back down at 0 m and hovering there for 1 s (at 500 Hz)."""
     ld = LandDetector()
     ld.first_state(at(0.0, 0.0))
     ld.armed(at(0.0, 0.0))
     assert ld.update(at(1.0, -1.0), WEIGHT_N, WEIGHT_N, flying=True) is Transition.TAKEOFF
+    for k in range(500):
+        assert ld.update(at(1.0 + k * 0.002, 0.0), WEIGHT_N, WEIGHT_N, flying=True) is None
     return ld
 
 
-def first_landing_s(ld: LandDetector, v_north_m_s: float, v_down_m_s: float = 0.0) -> float | None:
-    """Idle thrust on the ground for 3 s (500 Hz) with the estimate moving as given; when landed was declared."""
+def first_landing_s(
+    ld: LandDetector, v_north_m_s: float, v_down_m_s: float = 0.0, down_rate_m_s: float | None = None
+) -> float | None:
+    """Idle thrust for 3 s (500 Hz) with the estimate's velocity as given and its position moving at
+    ``down_rate_m_s`` (None: at ``v_down_m_s``, a consistent estimate); when landed was declared."""
+    rate = v_down_m_s if down_rate_m_s is None else down_rate_m_s
     for k in range(1500):
         t = 2.0 + k * 0.002
-        if ld.update(at(t, 0.0, v_north_m_s, v_down_m_s), IDLE_N, WEIGHT_N, flying=True) is Transition.LANDING:
+        s = at(t, rate * (t - 2.0), v_north_m_s, v_down_m_s)
+        if ld.update(s, IDLE_N, WEIGHT_N, flying=True) is Transition.LANDING:
             return t - 2.0
     return None
 
@@ -48,3 +55,18 @@ def test_on_the_ground_at_idle_an_estimate_sliding_slower_than_px4s_1_5_m_s_is_l
 @pytest.mark.parametrize(("v_north_m_s", "v_down_m_s"), [(1.6, 0.0), (0.0, 0.35), (0.0, -0.35)])
 def test_an_estimate_moving_faster_than_the_thresholds_is_never_landed(v_north_m_s: float, v_down_m_s: float) -> None:
     assert first_landing_s(flying_detector(), v_north_m_s, v_down_m_s) is None
+
+
+def test_a_velocity_estimate_held_off_zero_while_the_position_stays_put_still_lands_on_the_down_rate() -> None:
+    """PX4's z_deriv: an estimate run off on the ground says 3 m/s down while its position, pulled back by every
+    fusion, stays put; the down position's rate says still, so the vehicle lands (and the estimator is then told
+    it rests, which zeroes the velocity)."""
+    landed_after_s = first_landing_s(flying_detector(), 0.0, v_down_m_s=3.0, down_rate_m_s=0.0)
+    assert landed_after_s == pytest.approx(LandDetector.TRIGGER_S, abs=0.003)
+
+
+def test_a_vehicle_really_descending_at_idle_is_not_landed_by_its_down_rate() -> None:
+    """Sinking 0.5 m/s in both the velocity and the position (a descent, not a biased velocity): never landed."""
+    ld = flying_detector()
+    assert first_landing_s(ld, 0.0, v_down_m_s=0.5) is None
+    assert ld.down_rate_m_s == pytest.approx(0.5)

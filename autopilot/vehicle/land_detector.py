@@ -1,9 +1,11 @@
 """The land detector: whether the vehicle is on the ground, from its motion and its thrust (PX4's land_detector).
 
-Landed is declared when the vehicle is nearly still (|v_down| < 0.3 m/s,
-horizontal speed < 1.5 m/s, PX4's ``LNDMC_XY_VEL_MAX``: an estimate slides by
-up to 0.9 m/s just after a touchdown, docs/sensor_level.md) with a thrust under 35 % of its weight for
-:attr:`LandDetector.TRIGGER_S`; take-off when, armed and flying, it has risen
+Landed is declared when the vehicle is nearly still with a thrust under 35 %
+of its weight for :attr:`LandDetector.TRIGGER_S`.  Still: |v_down| < 0.3 m/s,
+or the down position's low-passed rate under it (PX4's ``z_deriv``, for a
+velocity estimate held off zero by its own error), and a horizontal speed under
+1.5 m/s (PX4's ``LNDMC_XY_VEL_MAX``: an estimate slides at up to 0.9 m/s just
+after a touchdown, docs/sensor_level.md).  Take-off when, armed and flying, it has risen
 0.2 m above the ground it last stood on.
 
 Without a valid velocity estimate (sensor level, position aiding lost: the
@@ -45,6 +47,9 @@ class LandDetector:
     VERTICAL_SPEED_MAX_M_S = 0.3
     #: Horizontal speed below this counts as not moving horizontally, m/s (PX4 LNDMC_XY_VEL_MAX, default 1.5).
     HORIZONTAL_SPEED_MAX_M_S = 1.5
+    #: Time constant of the low-passed rate of the down position (PX4's ``z_deriv``), s (chosen: 0.2 s spreads a
+    #: fusion's position step over the trigger time without hiding a real descent, 0.6 g at idle thrust).
+    DOWN_RATE_TAU_S = 0.2
 
     def __init__(self) -> None:
         self.landed = True
@@ -54,6 +59,9 @@ class LandDetector:
         self.took_off = False
         """A takeoff was detected since arming."""
         self._maybe_landed_us: int | None = None
+        self._last_down: tuple[int, float] | None = None
+        self.down_rate_m_s = 0.0
+        """The estimate's down position, differentiated and low-passed (PX4's ``z_deriv``), m/s."""
 
     @property
     def maybe_landed(self) -> bool:
@@ -76,6 +84,7 @@ class LandDetector:
         self, s: VehicleState, thrust_n: float, weight_n: float, flying: bool, velocity_valid: bool = True
     ) -> Transition | None:
         """One state; ``flying``: armed with the controller active.  Returns a transition when one happens."""
+        self._differentiate_down(s)
         if self.landed:
             self._maybe_landed_us = None
             if flying and self.ground_down_m - s.down_m > self.TAKEOFF_RISE_M:
@@ -84,11 +93,7 @@ class LandDetector:
                 return Transition.TAKEOFF
             return None
         if velocity_valid:
-            still = (
-                abs(s.v_down_m_s) < self.VERTICAL_SPEED_MAX_M_S
-                and math.hypot(s.v_north_m_s, s.v_east_m_s) < self.HORIZONTAL_SPEED_MAX_M_S
-            )
-            trigger_s = self.TRIGGER_S
+            still, trigger_s = self._still(s), self.TRIGGER_S
         else:
             still, trigger_s = True, self.DEAD_RECKONING_TRIGGER_S
         if not (still and thrust_n < self.LANDED_THRUST_FRACTION * weight_n):
@@ -104,3 +109,24 @@ class LandDetector:
         self.landed_since_us = s.time_us
         self.ground_down_m = s.down_m
         return Transition.LANDING
+
+    def _still(self, s: VehicleState) -> bool:
+        """Not moving: horizontally by the velocity, vertically by the velocity or by the position's rate.
+
+        PX4's ``_get_ground_contact_state``: the down position's derivative (``z_deriv``) "is less affected by
+        biased velocity measurements": a velocity estimate held away from zero by its own error while the position
+        stays put (an estimate run off on the ground, the corrections pulling its position back) still lands.
+        """
+        if math.hypot(s.v_north_m_s, s.v_east_m_s) >= self.HORIZONTAL_SPEED_MAX_M_S:
+            return False
+        limit = self.VERTICAL_SPEED_MAX_M_S
+        return abs(s.v_down_m_s) < limit or abs(self.down_rate_m_s) < limit
+
+    def _differentiate_down(self, s: VehicleState) -> None:
+        last = self._last_down
+        self._last_down = (s.time_us, s.down_m)
+        if last is None or s.time_us <= last[0]:
+            return
+        dt = (s.time_us - last[0]) * 1e-6
+        rate = (s.down_m - last[1]) / dt
+        self.down_rate_m_s += (rate - self.down_rate_m_s) * min(1.0, dt / self.DOWN_RATE_TAU_S)
