@@ -13,6 +13,7 @@ import json
 import math
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +22,7 @@ import pytest
 from autopilot.vehicle import StatusText
 from dscquad.log_schema import COLUMNS, ESTIMATE_COLUMNS, HIL_COLUMNS
 from dscquad.parameters import ParamError
-from dscquad.types import MotorCommand, RunOutcome, SensorLevel
+from dscquad.types import MotorCommand, RunOutcome, SensorLevel, VehicleState
 from dscquad.vehicle_types import FlightMode
 from mavlink_bridge import mavlink, mavutil
 from mavlink_bridge.gcs import GcsEndpoint
@@ -447,7 +448,7 @@ def test_three_sensor_level_sorties_in_a_row_each_land_within_2_s_of_touchdown_a
         assert math.hypot(e.north_m - landed.north_m, e.east_m - landed.east_m) < 0.05
 
 
-def test_three_sensor_level_sorties_at_a_ground_stations_pace_each_land_within_2_s_of_touchdown():
+def test_three_sensor_level_sorties_at_a_ground_stations_pace_each_land_within_2_s_of_touchdown() -> None:
     """The sorties as MAVSDK flies them (tests/test_gcs_clients.py), in lockstep: wait until armable, arm, take off,
     land once 2.2 m is passed, each after a pause (a client's latency on a loaded machine, in simulation time).  At
     this pace a land detector that called 0.5 m/s of horizontal estimate motion "moving" never landed the second
@@ -463,7 +464,7 @@ def test_three_sensor_level_sorties_at_a_ground_stations_pace_each_land_within_2
     nav = estimated_vehicle(sc, v)
     dt = sc.run.dt_s
 
-    def fly(seconds: float, until=None) -> bool:
+    def fly(seconds: float, until: Callable[[], bool] | None = None) -> bool:
         for _ in range(round(seconds / dt)):
             nav.step(sim.time_us, sim.sample())
             sim.advance(v.last_output.command)  # type: ignore[union-attr]
@@ -472,7 +473,7 @@ def test_three_sensor_level_sorties_at_a_ground_stations_pace_each_land_within_2
                 return True
         return until is None
 
-    def estimate():
+    def estimate() -> VehicleState:
         e = nav.last_estimate
         assert e is not None
         return e
@@ -487,7 +488,11 @@ def test_three_sensor_level_sorties_at_a_ground_stations_pace_each_land_within_2
         assert v.takeoff().ok
         home = v.home
         assert home is not None
-        assert fly(20.0, lambda h=home.down_m - 2.2: estimate().down_m < h), f"sortie {sortie}: no climb"
+
+        def climbed(above_m: float = home.down_m - 2.2) -> bool:
+            return estimate().down_m < above_m
+
+        assert fly(20.0, climbed), f"sortie {sortie}: no climb"
         fly(land_after_s)
         assert v.land().ok
         assert fly(30.0, lambda: sim.model.on_ground), f"sortie {sortie}: no touchdown"
