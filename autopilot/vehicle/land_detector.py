@@ -59,7 +59,8 @@ class LandDetector:
         self.took_off = False
         """A takeoff was detected since arming."""
         self._maybe_landed_us: int | None = None
-        self._last_down: tuple[int, float] | None = None
+        self._last_time_us: int | None = None
+        self._last_down_m = 0.0
         self.down_rate_m_s = 0.0
         """The estimate's down position, differentiated and low-passed (PX4's ``z_deriv``), m/s."""
 
@@ -84,7 +85,12 @@ class LandDetector:
         self, s: VehicleState, thrust_n: float, weight_n: float, flying: bool, velocity_valid: bool = True
     ) -> Transition | None:
         """One state; ``flying``: armed with the controller active.  Returns a transition when one happens."""
-        self._differentiate_down(s)
+        t_us, down_m, last_us = s.time_us, s.down_m, self._last_time_us
+        if last_us is not None and t_us > last_us:  # the down rate, low-passed (plain floats: 500 Hz)
+            dt = (t_us - last_us) * 1e-6
+            k = dt / self.DOWN_RATE_TAU_S
+            self.down_rate_m_s += ((down_m - self._last_down_m) / dt - self.down_rate_m_s) * (k if k < 1.0 else 1.0)
+        self._last_time_us, self._last_down_m = t_us, down_m
         if self.landed:
             self._maybe_landed_us = None
             if flying and self.ground_down_m - s.down_m > self.TAKEOFF_RISE_M:
@@ -92,13 +98,10 @@ class LandDetector:
                 self.took_off = True
                 return Transition.TAKEOFF
             return None
-        if velocity_valid:
-            still, trigger_s = self._still(s), self.TRIGGER_S
-        else:
-            still, trigger_s = True, self.DEAD_RECKONING_TRIGGER_S
-        if not (still and thrust_n < self.LANDED_THRUST_FRACTION * weight_n):
+        if thrust_n >= self.LANDED_THRUST_FRACTION * weight_n or (velocity_valid and not self._still(s)):
             self._maybe_landed_us = None
             return None
+        trigger_s = self.TRIGGER_S if velocity_valid else self.DEAD_RECKONING_TRIGGER_S
         if self._maybe_landed_us is None:
             self._maybe_landed_us = s.time_us
             return None
@@ -121,12 +124,3 @@ class LandDetector:
             return False
         limit = self.VERTICAL_SPEED_MAX_M_S
         return abs(s.v_down_m_s) < limit or abs(self.down_rate_m_s) < limit
-
-    def _differentiate_down(self, s: VehicleState) -> None:
-        last = self._last_down
-        self._last_down = (s.time_us, s.down_m)
-        if last is None or s.time_us <= last[0]:
-            return
-        dt = (s.time_us - last[0]) * 1e-6
-        rate = (s.down_m - last[1]) / dt
-        self.down_rate_m_s += (rate - self.down_rate_m_s) * min(1.0, dt / self.DOWN_RATE_TAU_S)
