@@ -27,7 +27,15 @@ from dscquad.quadrotor import QuadrotorParams
 from dscquad.types import MotorCommand, Reference, VehicleState
 from missions.scenario import Scenario, load_scenario
 from missions.sweep import loads_spec
-from missions.sweep.batch import MODELLED_FIELDS, NOT_MODELLED, UNDECLARED_FIELDS, batch_key, batch_refusal
+from missions.sweep.batch import (
+    MODELLED_FIELDS,
+    NOT_MODELLED,
+    UNDECLARED_FIELDS,
+    UNDECLARED_MEMBERS,
+    batch_key,
+    batch_refusal,
+    undeclared_members,
+)
 from missions.sweep.spec import RunTask
 from sitl.batch import BatchSimulator
 from sitl.model import QuadrotorModel
@@ -292,3 +300,28 @@ def test_an_undeclared_scenario_field_refuses_every_run_by_name(monkeypatch: pyt
     task = _task(load_scenario("nominal"))
     assert engine.batch_key(task) is None
     assert "rotor_drag (not declared to the batch twin)" in str(engine.batch_refusal(task))
+
+
+def test_a_plant_term_added_inside_a_modelled_field_is_refused_by_name_until_declared(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # The batch twin flies ``nominal`` (and the wind, noise, uncertainty, gains) as a whole: a new member of one of
+    # them, a rotor-drag coefficient say, must not pass the field-level guard and silently fly without the term.
+    import typing
+
+    import missions.sweep.batch as engine
+    from dscquad.quadrotor import QuadrotorParams
+
+    assert not UNDECLARED_MEMBERS
+
+    @dataclasses.dataclass(frozen=True)
+    class WithDrag(QuadrotorParams):
+        rotor_drag_n_s2_m_rad: float = 0.0
+
+    types = dict(typing.get_type_hints(Scenario), nominal=WithDrag)
+    found = undeclared_members(types)
+    assert found == {"nominal.rotor_drag_n_s2_m_rad"}
+    monkeypatch.setattr(engine, "UNDECLARED_MEMBERS", found)
+    task = _task(load_scenario("nominal"))
+    assert engine.batch_key(task) is None
+    assert "nominal.rotor_drag_n_s2_m_rad (not declared to the batch twin)" in str(engine.batch_refusal(task))

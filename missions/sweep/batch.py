@@ -32,7 +32,8 @@ gives; the others go on.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import typing
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -85,11 +86,42 @@ NOT_MODELLED: dict[str, tuple[Callable[[Scenario], bool], str]] = {
 #: until it is declared (tests/test_batch.py fails meanwhile).
 UNDECLARED_FIELDS = frozenset(f.name for f in fields(Scenario)) - MODELLED_FIELDS - NOT_MODELLED.keys()
 
+#: Inside the modelled fields that the twin flies as a whole (the plant, its uncertainty, the wind, the noise and
+#: the DSC gains), the members it models, written out by name: a member added to one of these dataclasses (a new
+#: plant term, say) is not modelled by the twin until it says so here, and every run names it meanwhile.
+#: ``nominal.airframe`` is checked by value in :func:`batch_refusal` (the paper's '+' only).
+MODELLED_MEMBERS: dict[str, frozenset[str]] = {
+    "nominal": frozenset(
+        {"mass_kg", "ixx_kg_m2", "iyy_kg_m2", "izz_kg_m2", "k_f_n_s2", "k_m_nm_s2", "c_t_n_s_m", "c_r_nm_s2"}
+        | {"arm_m", "rotor_inertia_kg_m2", "omega_min_rad_s", "omega_max_rad_s", "g_m_s2", "airframe"}
+    ),
+    "plant_uncertainty": frozenset({"mass_scale", "inertia_scale"}),
+    "wind": frozenset({"kind", "north_m_s", "east_m_s", "down_m_s", "onset_s", "gust_duration_s"}),
+    "noise": frozenset(
+        {"enabled", "seed", "north_m", "east_m", "down_m", "roll_rad", "pitch_rad", "yaw_rad"}
+        | {"v_north_m_s", "v_east_m_s", "v_down_m_s", "omega_x_rad_s", "omega_y_rad_s", "omega_z_rad_s"}
+    ),
+    "gains": frozenset({"x", "y", "z", "roll", "pitch", "yaw", "tau_theta_s", "tau_phi_s", "max_tilt_rad"}),
+}
+
+
+def undeclared_members(field_types: Mapping[str, Any]) -> frozenset[str]:
+    """``field.member`` names inside the modelled fields (their dataclasses in ``field_types``, by Scenario field
+    name) that :data:`MODELLED_MEMBERS` does not declare."""
+    return frozenset(
+        f"{name}.{f.name}" for name, known in MODELLED_MEMBERS.items() for f in fields(field_types[name])
+        if f.name not in known
+    )
+
+
+#: The undeclared members of today's Scenario (empty: tests/test_laws.py fails otherwise).
+UNDECLARED_MEMBERS = undeclared_members(typing.get_type_hints(Scenario))
+
 
 def batch_refusal(task: RunTask) -> str | None:
     """Why this run cannot fly in a batch, naming the scenario fields (None: it can)."""
     sc = task.scenario
-    why = [f"{name} (not declared to the batch twin)" for name in sorted(UNDECLARED_FIELDS)]
+    why = [f"{name} (not declared to the batch twin)" for name in sorted(UNDECLARED_FIELDS | UNDECLARED_MEMBERS)]
     why += _not_modelled(sc)
     if not isinstance(sc.reference, PURE_REFERENCES):
         why.append(f"reference ({type(sc.reference).__name__} is not known to be a pure function of time)")
@@ -349,6 +381,7 @@ __all__ = [
     "NOT_MODELLED",
     "PURE_REFERENCES",
     "UNDECLARED_FIELDS",
+    "UNDECLARED_MEMBERS",
     "Group",
     "batch_key",
     "batch_refusal",
