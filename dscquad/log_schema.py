@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from dscquad.sensor_types import BatteryReading
 from dscquad.types import VehicleState
 
 #: Columns of the truth log (SITL side), after t.
@@ -70,6 +71,10 @@ ESTIMATE_COLUMNS = (
 )
 #: A sensor-level run's columns: the state-level ones, then the estimate (state-level outputs are unchanged).
 HIL_COLUMNS = (*COLUMNS, *ESTIMATE_COLUMNS)
+#: Columns a run with a flight battery (``[battery]`` enabled, docs/battery.md) adds last, from the
+#: simulator side: the pack after each step's draw (terminal voltage, current, state of charge, charge
+#: drawn). The ULog's battery_status reads them (missions/ulog/flight_log.py). Without a battery, none.
+BATTERY_COLUMNS = ("battery_voltage_v", "battery_current_a", "battery_remaining", "battery_discharged_mah")
 UNITS = {
     "t": "s",
     "x": "m",
@@ -119,7 +124,16 @@ UNITS = {
     "q_est": "rad/s",
     "r_est": "rad/s",
     "aiding_lost": "1",
+    "battery_voltage_v": "V",
+    "battery_current_a": "A",
+    "battery_remaining": "1",
+    "battery_discharged_mah": "mAh",
 }
+
+
+def table_columns(hil: bool, battery: bool) -> tuple[str, ...]:
+    """A run's columns: ``COLUMNS`` or, at sensor level, ``HIL_COLUMNS``; then ``BATTERY_COLUMNS`` with a pack."""
+    return (*(HIL_COLUMNS if hil else COLUMNS), *(BATTERY_COLUMNS if battery else ()))
 
 
 def truth_row(time_us: int, truth: VehicleState, inputs: Any) -> tuple[float, ...]:
@@ -171,3 +185,8 @@ def control_row(ref: Any, out: Any) -> tuple[float, ...]:
 def estimate_row(estimate: VehicleState, aiding_lost: bool) -> tuple[float, ...]:
     """The estimate the controller flew on at a step, and whether position aiding was lost (1) then."""
     return (*estimate[1:], 1.0 if aiding_lost else 0.0)
+
+
+def battery_row(pack: BatteryReading) -> tuple[float, float, float, float]:
+    """The pack's columns (``BATTERY_COLUMNS``) of a reading."""
+    return (pack.voltage_v, pack.current_a, pack.remaining, pack.discharged_mah)

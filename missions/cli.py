@@ -12,7 +12,7 @@ from missions.options import add_controller_option, add_sensors_option
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from dscquad.log_schema import COLUMNS, HIL_COLUMNS
+    from dscquad.log_schema import table_columns
     from missions.runner import CsvStream, run_in_process, write_outputs
     from missions.scenario import load_scenario, with_controller
 
@@ -20,7 +20,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     for note in scenario.ignored():
         print(f"dscquad run: note: {scenario.name} at --sensors {scenario.level}: not applied: {note}", file=sys.stderr)
     if args.in_process:
-        columns = HIL_COLUMNS if scenario.sensors.hil else COLUMNS
+        columns = table_columns(scenario.sensors.hil, scenario.battery.enabled)
         with CsvStream(f"{args.out}/timeseries.csv", columns) as csv:  # written as the run goes; removed if cut
             record = run_in_process(scenario, step_budget_s=args.step_budget, on_block=csv.write)
             metrics = write_outputs(record, args.out, csv=csv)

@@ -28,7 +28,7 @@ import numpy as np
 
 from autopilot.control.base import ControlOutput
 from autopilot.control.registry import ControllerError
-from dscquad.log_schema import COLUMNS, control_row, truth_row
+from dscquad.log_schema import COLUMNS, battery_row, control_row, table_columns, truth_row
 from dscquad.runtime import RowLog, atomic_write_text, publish
 from dscquad.step_timer import LOCKSTEP_BUDGET_WHY, StepTimer, lockstep_budget_s
 from dscquad.types import MotorCommand, Reference, RunOutcome, VehicleState
@@ -78,7 +78,9 @@ def run_in_process(
     budget = step_budget_s if step_budget_s else lockstep_budget_s(scenario.run.duration_s, scenario.run.dt_s)
     timer = StepTimer(budget)
     control = _timed(flight.control, timer, flight.name, "real time" if step_budget_s else LOCKSTEP_BUDGET_WHY)
-    log = RowLog(len(COLUMNS), on_block)
+    pack = sim.battery  # with a [battery], each row ends with the pack after the step (BATTERY_COLUMNS)
+    columns = table_columns(False, pack is not None)
+    log = RowLog(len(columns), on_block)
     append = log.append
     outcome, detail = RunOutcome.COMPLETED, ""
     try:
@@ -90,7 +92,8 @@ def run_in_process(
             ref, out = control(measured)
             command = out.command if wire is None else wire.command(out.command)
             inputs = sim.advance(command)
-            append(truth_row(truth.time_us, truth, inputs) + control_row(ref, out))
+            row = truth_row(truth.time_us, truth, inputs) + control_row(ref, out)
+            append(row if pack is None else row + battery_row(pack.reading(truth.time_us)))
         sim.model.check_sane()
     except ModelDiverged as exc:
         outcome, detail = RunOutcome.DIVERGED, str(exc)
@@ -98,7 +101,7 @@ def run_in_process(
         outcome, detail = RunOutcome.FAILED, f"at step {len(log)}: {exc}"
     log.close()
     extra = {"controller_timing": timer.stats()} if report else {}
-    return RunRecord(scenario, log.table(), outcome, detail, extra=extra)
+    return RunRecord(scenario, log.table(), outcome, detail, extra=extra, columns=columns)
 
 
 _Control = Callable[[VehicleState], tuple[Reference, ControlOutput]]

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from autopilot.control.registry import ControllerError
-from dscquad.log_schema import HIL_COLUMNS, control_row, estimate_row, truth_row
+from dscquad.log_schema import battery_row, control_row, estimate_row, table_columns, truth_row
 from dscquad.types import RunOutcome
 from missions.build import estimated_flight, simulator
 from missions.record import RunRecord
@@ -37,6 +37,8 @@ def run_sensor_level(scenario: Scenario, wire: Any = None) -> RunRecord:
         raise TypeError("a sensor-level run needs a wire with samples() (mavlink_bridge.sensor_codec.SensorWire)")
     sim = simulator(scenario)
     nav = estimated_flight(scenario)
+    pack = sim.battery  # with a [battery], each row ends with the pack after the step (BATTERY_COLUMNS)
+    columns = table_columns(True, pack is not None)
     rows: list[tuple[float, ...]] = []
     append = rows.append
     outcome, detail = RunOutcome.COMPLETED, ""
@@ -49,16 +51,17 @@ def run_sensor_level(scenario: Scenario, wire: Any = None) -> RunRecord:
             estimate, ref, out = nav.step(truth.time_us, samples)
             command = out.command if wire is None else wire.command(out.command)
             inputs = sim.advance(command)
-            append(
+            row = (
                 truth_row(truth.time_us, truth, inputs)
                 + control_row(ref, out)
                 + estimate_row(estimate, nav.aiding_lost)
             )
+            append(row if pack is None else row + battery_row(pack.reading(truth.time_us)))
         sim.model.check_sane()
     except ModelDiverged as exc:
         outcome, detail = RunOutcome.DIVERGED, str(exc)
     except ControllerError as exc:  # raised or NaN: the message names the controller
         outcome, detail = RunOutcome.FAILED, f"at step {len(rows)}: {exc}"
-    table = np.array(rows, dtype=float) if rows else np.zeros((0, len(HIL_COLUMNS)))
+    table = np.array(rows, dtype=float) if rows else np.zeros((0, len(columns)))
     extra = {"sensors": "hil", "position_source": scenario.sensors.suite.position_source.value}
-    return RunRecord(scenario, table, outcome, detail, extra=extra, columns=HIL_COLUMNS)
+    return RunRecord(scenario, table, outcome, detail, extra=extra, columns=columns)

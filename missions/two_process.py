@@ -23,7 +23,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-from dscquad.log_schema import COLUMNS, CONTROL_COLUMNS, ESTIMATE_COLUMNS, HIL_COLUMNS, TRUTH_COLUMNS
+from dscquad.log_schema import BATTERY_COLUMNS, CONTROL_COLUMNS, ESTIMATE_COLUMNS, TRUTH_COLUMNS, table_columns
 from dscquad.runtime import die_with_parent, run_folder
 from dscquad.step_timer import LOCKSTEP_WALL_MARGIN_S
 from dscquad.types import RunOutcome
@@ -182,7 +182,7 @@ def _outcome(
 def _collect(scenario: Scenario, tmp: Path, sitl: subprocess.Popen[bytes], ap: subprocess.Popen[bytes]) -> RunRecord:
     """The two logs joined on ``t``, with the run's outcome and both processes' link counters."""
     hil = scenario.sensors.hil
-    columns = HIL_COLUMNS if hil else COLUMNS
+    columns = table_columns(hil, scenario.battery.enabled)
     n_control = len(CONTROL_COLUMNS) + (len(ESTIMATE_COLUMNS) if hil else 0)
     sitl_log, ap_log = tmp / "sitl.npz", tmp / "autopilot.npz"
     if not sitl_log.exists():
@@ -194,8 +194,11 @@ def _collect(scenario: Scenario, tmp: Path, sitl: subprocess.Popen[bytes], ap: s
     control = a["control"] if a is not None else np.zeros((0, 1 + n_control))
     stats = {f"sitl_{k}": int(v) for k, v in zip(s["stats_keys"], s["stats"])}
     outcome, detail = _outcome(s, a, ap, tmp, stats)
-    assert truth.shape[1] == 1 + len(TRUTH_COLUMNS)
-    table = join_logs(truth, control, n_control)
+    n_truth = 1 + len(TRUTH_COLUMNS)  # then the pack's, with a [battery]: they go last in the table
+    n_pack = len(BATTERY_COLUMNS) if scenario.battery.enabled else 0
+    if truth.shape[1] != n_truth + n_pack:
+        raise TwoProcessError(f"sitl's truth log has {truth.shape[1]} columns, expected {n_truth + n_pack}")
+    table = np.hstack([join_logs(truth[:, :n_truth], control, n_control), truth[:, n_truth:]])
     extra: dict[str, object] = {"link": stats, "mode": "two-process lockstep"}
     if hil:
         extra.update(sensors="hil", position_source=scenario.sensors.suite.position_source.value)
@@ -246,7 +249,7 @@ def run_two_process(
             except subprocess.TimeoutExpired:
                 _stop(sitl)
                 _stop(ap)
-                columns = HIL_COLUMNS if scenario.sensors.hil else COLUMNS
+                columns = table_columns(scenario.sensors.hil, scenario.battery.enabled)
                 return RunRecord(
                     scenario,
                     np.zeros((0, len(columns))),

@@ -28,9 +28,10 @@ from pathlib import Path
 from typing import Protocol
 
 from dscquad.clock import Clock
-from dscquad.log_schema import TRUTH_COLUMNS, truth_row
+from dscquad.log_schema import BATTERY_COLUMNS, TRUTH_COLUMNS, battery_row, truth_row
 from dscquad.runtime import ProcessResult, RowLog, StopSignal, save_run_log
 from dscquad.types import ClockMode, MotorCommand, RunOutcome, VehicleState
+from sitl.battery import Battery
 from sitl.model import ModelDiverged, MotorInputs
 from sitl.simulator import Simulator
 
@@ -74,18 +75,27 @@ class CommandLink(Protocol):
 
 
 class TruthLog:
-    """The plant's truth and inputs, a row a step: what every simulator loop keeps for its log (``record``)."""
+    """The plant's truth and inputs, a row a step: what every simulator loop keeps for its log (``record``).
 
-    def __init__(self, record: bool = True) -> None:
-        self.rows = RowLog(1 + len(TRUTH_COLUMNS), block_rows=RowLog.LOOP_BLOCK_ROWS)
+    With ``battery`` (the simulator's pack) each row ends with the pack after the step's draw
+    (``BATTERY_COLUMNS``, docs/battery.md).
+    """
+
+    def __init__(self, record: bool = True, battery: Battery | None = None) -> None:
+        self.width = 1 + len(TRUTH_COLUMNS) + (len(BATTERY_COLUMNS) if battery is not None else 0)
+        self.rows = RowLog(self.width, block_rows=RowLog.LOOP_BLOCK_ROWS)
         self.record = record
+        self.battery = battery
 
     def add(self, truth: VehicleState, inputs: MotorInputs) -> None:
         if self.record:
-            self.rows.append(truth_row(truth.time_us, truth, inputs))
+            row = truth_row(truth.time_us, truth, inputs)
+            if self.battery is not None:
+                row += battery_row(self.battery.reading(truth.time_us))
+            self.rows.append(row)
 
     def save(self, path: Path, result: ProcessResult) -> None:
-        save_run_log(path, "truth", self.rows, 1 + len(TRUTH_COLUMNS), result)
+        save_run_log(path, "truth", self.rows, self.width, result)
 
 
 def step_plant(sim: Simulator, command: MotorCommand, log: TruthLog) -> MotorInputs:
@@ -158,7 +168,7 @@ class SimulatorLoop:
         self.config = config
         self.clock = clock
         self.stop = stop
-        self.log = TruthLog()  # its ``record``: off for open-ended runs without --log
+        self.log = TruthLog(battery=sim.battery)  # its ``record``: off for open-ended runs without --log
         self.esc_timeouts = 0
         self.lag_resets = 0
         self.throttle_pct = 0

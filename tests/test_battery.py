@@ -12,6 +12,7 @@ import dataclasses
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 from vehicle_helpers import Gcs, live_vehicle
 
@@ -207,3 +208,75 @@ def test_two_processes_the_simulator_sends_the_pack_and_the_vehicle_reports_it(t
             assert hover.voltages[0] < idle.voltages[0] and hover.current_consumed >= idle.current_consumed
         finally:
             gcs.close()
+
+
+# -- a scenario run's log: the pack as columns and as the ULog's battery_status ---------------------
+
+
+def _battery_scenario(tmp_path: Path, duration_s: float) -> Path:
+    """nominal with ``[battery]`` on, ``duration_s`` long, as a file the two processes can load."""
+    nominal = (Path(__file__).resolve().parents[1] / "missions" / "scenarios" / "nominal.toml").read_text("utf-8")
+    text = nominal.replace('name = "nominal"', 'name = "battery"')
+    text = text.replace("duration_s = 20.0", f"duration_s = {duration_s}")
+    path = tmp_path / "battery.toml"
+    path.write_text(text + "\n[battery]\nenabled = true\n")
+    return path
+
+
+def test_a_run_with_a_battery_logs_the_pack_last_coulomb_counted_from_its_own_current(tmp_path):
+    """The run's table ends with BATTERY_COLUMNS; the charge drawn is the sum of the logged current over the
+    steps (mAh = A s / 3.6), the state of charge follows from it and the capacity, and the voltage sags
+    below the open-circuit voltage of the charge the step started with by I R."""
+    from dscquad.log_schema import BATTERY_COLUMNS, COLUMNS
+    from missions.runner import run_in_process
+
+    sc = load_scenario(str(_battery_scenario(tmp_path, 2.0)))
+    rec = run_in_process(sc)
+    assert rec.columns == (*COLUMNS, *BATTERY_COLUMNS) and rec.table.shape == (sc.steps, len(rec.columns))
+    volts, amps, remaining, mah = (rec.column(c) for c in BATTERY_COLUMNS)
+    p = sc.battery
+    assert np.allclose(mah, np.cumsum(amps) * sc.run.dt_s / 3.6, rtol=1e-12, atol=1e-12)
+    assert np.allclose(remaining, 1.0 - mah / p.capacity_mah, rtol=0, atol=1e-15)
+    before = np.concatenate([[p.initial_remaining], remaining[:-1]])  # the step draws at the charge it started with
+    v_oc = p.n_cells * (p.v_empty_v + before * (p.v_charged_v - p.v_empty_v))
+    assert np.allclose(volts, v_oc - amps * p.n_cells * p.r_internal_ohm, rtol=0, atol=1e-12)
+    assert amps.min() > 10.0  # flying: the motors draw, not just the avionics' 0.5 A
+    assert np.all(np.diff(remaining) < 0) and volts.max() < v_oc.max()
+
+
+@pytest.mark.slow
+def test_two_processes_log_the_same_pack_as_one_and_the_ulog_carries_it(tmp_path):
+    """``dscquad run`` of a [battery] scenario, through both processes and in one: the same header, the
+    pack's columns equal to the float32 wire's precision, and flight.ulg's battery_status the CSV's."""
+    import subprocess
+    import sys
+
+    import pyulog
+
+    from dscquad.log_schema import BATTERY_COLUMNS, COLUMNS
+
+    path = _battery_scenario(tmp_path, 2.0)
+    tables = {}
+    for mode, extra in (("one", ["--in-process"]), ("two", [])):
+        out = tmp_path / mode
+        r = subprocess.run(
+            [sys.executable, "-m", "missions.cli", "run", str(path), "--out", str(out), *extra],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert r.returncode == 0, r.stderr
+        header = (out / "timeseries.csv").read_text("utf-8").split("\n", 1)[0].split(",")
+        assert header == [*COLUMNS, *BATTERY_COLUMNS]
+        tables[mode] = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1, ndmin=2)
+        log = pyulog.ULog(str(out / "flight.ulg"))
+        bat = next(d for d in log.data_list if d.name == "battery_status").data
+        t = tables[mode][:, 0]
+        rows = np.searchsorted(t, bat["timestamp"] * 1e-6 - 1e-9)
+        volts = tables[mode][:, header.index("battery_voltage_v")]
+        assert len(rows) == 10 and np.allclose(bat["voltage_v"], volts[rows], rtol=1e-6, atol=0)  # float32, %.10g
+    one, two = tables["one"], tables["two"]
+    assert one.shape == two.shape == (1000, len(COLUMNS) + len(BATTERY_COLUMNS))
+    k = len(COLUMNS)
+    assert np.max(np.abs(one[:, k:] - two[:, k:]) / np.maximum(np.abs(one[:, k:]), 1e-9)) < 1e-3

@@ -15,9 +15,10 @@ from typing import Any
 import numpy as np
 import pytest
 
+from dscquad.log_schema import BATTERY_COLUMNS
 from missions.runner import read_timeseries
 from missions.ulog import encoder
-from missions.ulog.flight_log import BATTERY_COLUMNS, STATE, FlightLog, VehicleConstants, quaternion
+from missions.ulog.flight_log import STATE, FlightLog, VehicleConstants, quaternion
 
 pyulog = pytest.importorskip("pyulog", reason="pyulog not installed (pip install -e '.[test]')")
 BIN = Path(sys.executable).parent

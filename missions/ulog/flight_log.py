@@ -21,7 +21,7 @@ interval is logged).  The sources (docs/logs.md):
 * vehicle_status: armed, nav_state, failsafe (columns ``armed``, ``nav_state``,
   ``failsafe`` when the source has them; a scenario run is armed in Offboard);
 * estimator_status: when there is an estimator (column ``aiding_lost``);
-* battery_status: when the source has a battery (columns :data:`BATTERY_COLUMNS`).
+* battery_status: when the source has a battery (columns :data:`dscquad.log_schema.BATTERY_COLUMNS`).
 """
 
 from __future__ import annotations
@@ -32,13 +32,12 @@ from typing import BinaryIO
 
 import numpy as np
 
+from dscquad.log_schema import BATTERY_COLUMNS
 from missions.ulog import px4_topics as px4
 from missions.ulog.encoder import Topic, ULogWriter
 
 STATE = ("x", "y", "z", "phi", "theta", "psi", "vx", "vy", "vz", "p", "q", "r")
 ESTIMATE = tuple(f"{c}_est" for c in STATE)
-#: The battery hook: a source with these columns gets battery_status (volts, amperes, 0..1, mAh).
-BATTERY_COLUMNS = ("battery_voltage_v", "battery_current_a", "battery_remaining", "battery_discharged_mah")
 #: estimator_status.solution_status_flags: attitude, horizontal/vertical velocity, relative/absolute
 #: horizontal position, absolute vertical position (bits 0-5); without position aiding only the attitude,
 #: the vertical velocity and the (baro) height stay good.

@@ -25,10 +25,11 @@ import numpy as np
 from autopilot.vehicle import Vehicle
 from autopilot.vehicle.events import StatusText
 from dscquad.geo import GeoOrigin
+from dscquad.log_schema import BATTERY_COLUMNS
 from dscquad.types import VehicleState
 from missions.scenario import Scenario
 from missions.ulog import encoder
-from missions.ulog.flight_log import BATTERY_COLUMNS, STATE, FlightLog
+from missions.ulog.flight_log import STATE, FlightLog
 from missions.ulog.px4_topics import NAV_STATE
 from missions.ulog.run_log import constants, info, vehicle_params
 
