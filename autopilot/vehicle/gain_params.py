@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 import re
 from collections.abc import Collection
 from dataclasses import dataclass
@@ -56,26 +55,6 @@ class GainParam:
     path: tuple[str, ...]
     param: Param
     default: float
-
-    @property
-    def unit(self) -> str:
-        return self.param.unit
-
-    @property
-    def lo(self) -> float:
-        return float(self.param.lo if self.param.lo is not None else -math.inf)
-
-    @property
-    def hi(self) -> float:
-        return float(self.param.hi if self.param.hi is not None else math.inf)
-
-    @property
-    def doc(self) -> str:
-        return self.param.doc
-
-    @property
-    def lo_open(self) -> bool:
-        return self.param.lo_open
 
     @property
     def integer(self) -> bool:
