@@ -27,6 +27,7 @@ from vehicle_helpers import Gcs, deg_offset, free_udp_port, live_vehicle, upload
 from dscquad.vehicle_types import FlightMode
 from mavlink_bridge import mavlink as M
 from mavlink_bridge.px4 import AutoSubMode, MainMode
+from missions.vehicle_loop import VehicleLoop
 
 pytestmark = pytest.mark.slow
 
@@ -198,6 +199,28 @@ def test_mavsdk_flies_twice_over_one_connection_with_an_explicit_disarm() -> Non
         assert loop.vehicle.armed and loop.vehicle.landed  # landed after the second flight, not yet disarmed
 
 
+def _watch_touchdowns(
+    loop: VehicleLoop, stop: threading.Event, touchdowns_s: list[float], detected_s: list[float]
+) -> threading.Thread:
+    """A started thread that appends, in simulation time, each touchdown of the truth (which MAVSDK never sees)
+    to ``touchdowns_s`` and each of the vehicle's own landing detections to ``detected_s``, until ``stop``."""
+
+    def watch() -> None:
+        airborne, flying = False, False
+        while not stop.is_set():
+            on_ground, landed, t = loop.sim.model.on_ground, loop.vehicle.landed, loop.sim_time_s
+            if airborne and on_ground:
+                touchdowns_s.append(t)
+            if flying and landed:
+                detected_s.append(t)
+            airborne, flying = not on_ground, not landed
+            time.sleep(0.002)
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    return watcher
+
+
 def test_mavsdk_flies_three_sensor_level_sorties_each_landed_within_2_s_of_touchdown_and_auto_disarmed() -> None:
     """At sensor level (the vehicle flies and reports its estimate, default GPS noise): arm, take off, land, three
     times over one connection.  Each time MAVSDK sees the vehicle on the ground within 2 s (simulation time) of the
@@ -213,17 +236,6 @@ def test_mavsdk_flies_three_sensor_level_sorties_each_landed_within_2_s_of_touch
         stop = threading.Event()
 
         detected_s: list[float] = []
-
-        def watch_touchdowns() -> None:  # the truth, which MAVSDK never sees, and the vehicle's own detection
-            airborne, flying = False, False
-            while not stop.is_set():
-                on_ground, landed, t = loop.sim.model.on_ground, loop.vehicle.landed, loop.sim_time_s
-                if airborne and on_ground:
-                    touchdowns_s.append(t)
-                if flying and landed:
-                    detected_s.append(t)
-                airborne, flying = not on_ground, not landed
-                time.sleep(0.002)
 
         async def fly() -> None:
             drone = mavsdk.System(port=free_udp_port())
@@ -259,8 +271,7 @@ def test_mavsdk_flies_three_sensor_level_sorties_each_landed_within_2_s_of_touch
             finally:
                 drone._stop_mavsdk_server()
 
-        watcher = threading.Thread(target=watch_touchdowns, daemon=True)
-        watcher.start()
+        watcher = _watch_touchdowns(loop, stop, touchdowns_s, detected_s)
         try:
             asyncio.run(asyncio.wait_for(fly(), 240))
         except TimeoutError:
@@ -325,19 +336,7 @@ def test_mavsdk4_flies_three_sensor_level_sorties_each_landed_within_2_s_and_aut
     with live_vehicle(speed=2.0, api_port=port, scenario=load_scenario("nominal").with_level("hil")) as loop:
         stop = threading.Event()
 
-        def watch_touchdowns() -> None:  # the truth, which MAVSDK never sees, and the vehicle's own detection
-            airborne, flying = False, False
-            while not stop.is_set():
-                on_ground, landed, t = loop.sim.model.on_ground, loop.vehicle.landed, loop.sim_time_s
-                if airborne and on_ground:
-                    touchdowns_s.append(t)
-                if flying and landed:
-                    detected_s.append(t)
-                airborne, flying = not on_ground, not landed
-                time.sleep(0.002)
-
-        watcher = threading.Thread(target=watch_touchdowns, daemon=True)
-        watcher.start()
+        watcher = _watch_touchdowns(loop, stop, touchdowns_s, detected_s)
         client = subprocess.Popen(
             [sys.executable, str(script), api, str(port), *extra],
             stdout=subprocess.PIPE,
