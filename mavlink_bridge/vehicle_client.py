@@ -33,6 +33,8 @@ _RESULTS = {
     M.MAV_RESULT_UNSUPPORTED: Result.UNSUPPORTED,
     M.MAV_RESULT_FAILED: Result.FAILED,
 }
+#: What a :class:`Telemetry` snapshot is built from (SYS_STATUS only for ``armable``: it is waited for apart).
+TELEMETRY_MESSAGES = ("HEARTBEAT", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ATTITUDE", "EXTENDED_SYS_STATE")
 #: How long a refusal's STATUSTEXT may trail its COMMAND_ACK, s.
 REASON_WAIT_S = 0.1
 
@@ -93,8 +95,14 @@ class VehicleClient:
         """Until an autopilot's HEARTBEAT arrives (ClientTimeout otherwise)."""
         self.link.wait("HEARTBEAT", timeout_s, lambda m: m.autopilot != M.MAV_AUTOPILOT_INVALID, fresh=False)
 
-    def wait_position(self, timeout_s: float) -> None:
-        self.link.wait("GLOBAL_POSITION_INT", timeout_s, fresh=False)
+    def wait_telemetry(self, timeout_s: float) -> None:
+        """Until every message a :meth:`telemetry` snapshot is built from has arrived once (ClientTimeout names
+        the first one missing).  The vehicle's streams run at their own rates and phases, so one position
+        message says nothing of the others: the first GLOBAL_POSITION_INT can come 50 ms before the first
+        ATTITUDE."""
+        deadline = time.monotonic() + timeout_s
+        for name in TELEMETRY_MESSAGES:
+            self.link.wait(name, max(deadline - time.monotonic(), 0.0), fresh=False)
 
     def wait_armable(self, timeout_s: float) -> None:
         """Until SYS_STATUS says the pre-arm checks pass."""
@@ -134,7 +142,8 @@ class VehicleClient:
 
     # -- telemetry ---------------------------------------------------------------------
     def telemetry(self) -> Telemetry | None:
-        """The latest snapshot, or None before the first position and attitude have arrived."""
+        """The latest snapshot, or None before the first position and attitude have arrived (see
+        :meth:`wait_telemetry`)."""
         latest = self.link.latest
         hb, lp, gp, att = (
             latest("HEARTBEAT"),

@@ -145,14 +145,15 @@ class Drone:
         self.close()
 
     def wait_ready(self, timeout_s: float = 15.0) -> None:
-        """Until the vehicle has a position, a home and passes its pre-arm checks."""
+        """Until the vehicle's telemetry (position, attitude, landed state), origin and home have arrived and it
+        passes its pre-arm checks; :meth:`telemetry` has a snapshot from then on."""
         deadline = time.monotonic() + timeout_s
 
         def left() -> float:
             return max(deadline - time.monotonic(), 0.1)
 
         try:
-            self.client.wait_position(timeout_s)
+            self.client.wait_telemetry(timeout_s)
             self._origin(left())
             self._home(left())
             self.client.wait_armable(left())

@@ -51,6 +51,28 @@ def test_param_error_answers_at_once_naming_the_error_and_the_vehicles_reason() 
             assert loop.vehicle.params["DSC_X_LAM"] == 2.0
 
 
+def test_wait_ready_waits_for_every_message_a_telemetry_snapshot_needs() -> None:
+    """wait_ready used to return on the first GLOBAL_POSITION_INT; the first ATTITUDE and LOCAL_POSITION_NED can
+    trail it (their streams have their own phases), and telemetry() then had no snapshot (a CI failure).  With
+    the vehicle's ATTITUDE stream off, wait_ready must time out naming ATTITUDE; once it is on again, a snapshot
+    is there as soon as wait_ready returns."""
+    from mavlink_bridge import mavlink as M
+
+    with live_vehicle(speed=1.0) as loop:
+        address = f"udpin:127.0.0.1:{loop.gcs_port}"
+        with Drone.connect(address) as drone:
+            off = drone.client.link.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, [M.MAVLINK_MSG_ID_ATTITUDE, -1])
+            assert off == M.MAV_RESULT_ACCEPTED
+        with Drone.connect(address) as drone:  # a new listener: nothing heard yet
+            with pytest.raises(ConnectTimeout, match="no ATTITUDE within"):
+                drone.wait_ready(2.0)
+            assert drone.client.telemetry() is None
+            on = drone.client.link.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, [M.MAVLINK_MSG_ID_ATTITUDE, 0])
+            assert on == M.MAV_RESULT_ACCEPTED
+            drone.wait_ready(10)
+            assert drone.telemetry().landed_state is LandedState.ON_GROUND
+
+
 @pytest.mark.slow
 def test_api_flight() -> None:
     with live_vehicle(speed=2.0) as loop:
