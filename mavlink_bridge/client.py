@@ -107,6 +107,8 @@ class VehicleLink:
         self._history: deque[tuple[int, Any]] = deque(maxlen=4000)
         self._n = 0
         self.statustexts: deque[str] = deque(maxlen=200)
+        self._texts_heard = 0
+        """STATUSTEXTs ever collected (the deque keeps the last 200): what :meth:`text_mark` counts."""
         self._chunks: dict[int, list[str]] = {}
         self._closed = False
         self._error: BaseException | None = None
@@ -180,12 +182,35 @@ class VehicleLink:
         text = msg.text if isinstance(msg.text, str) else msg.text.decode("ascii", errors="replace")
         chunk_id = getattr(msg, "id", 0)
         if not chunk_id:
-            self.statustexts.append(text)
+            self._text(text)
             return
         parts = self._chunks.setdefault(chunk_id, [])
         parts.append(text)
         if len(text) < 50 or len(parts) >= 256:
-            self.statustexts.append("".join(self._chunks.pop(chunk_id)))
+            self._text("".join(self._chunks.pop(chunk_id)))
+
+    def _text(self, text: str) -> None:
+        self.statustexts.append(text)
+        self._texts_heard += 1
+
+    def text_mark(self) -> int:
+        """How many STATUSTEXTs have been heard so far (for :meth:`texts_after`)."""
+        with self._lock:
+            return self._texts_heard
+
+    def texts_after(self, mark: int, timeout_s: float) -> list[str]:
+        """The STATUSTEXTs heard since :meth:`text_mark` said ``mark``, waiting up to ``timeout_s`` for the first
+        (a refusal's reason trails its COMMAND_ACK or PARAM_ERROR; a reader thread short of CPU may parse it
+        late).  Empty if none came."""
+        deadline = time.monotonic() + timeout_s
+        with self._lock:
+            while self._texts_heard <= mark:
+                left = deadline - time.monotonic()
+                if left <= 0 or self._error is not None or self._closed:
+                    return []
+                self._lock.wait(min(left, 0.2))
+            n = min(self._texts_heard - mark, len(self.statustexts))
+            return list(self.statustexts)[len(self.statustexts) - n :]
 
     def _beat(self) -> None:
         while not self._closed:

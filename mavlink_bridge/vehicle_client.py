@@ -35,8 +35,9 @@ _RESULTS = {
 }
 #: What a :class:`Telemetry` snapshot is built from (SYS_STATUS only for ``armable``: it is waited for apart).
 TELEMETRY_MESSAGES = ("HEARTBEAT", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ATTITUDE", "EXTENDED_SYS_STATE")
-#: How long a refusal's STATUSTEXT may trail its COMMAND_ACK, s.
-REASON_WAIT_S = 0.1
+#: How long a refusal's STATUSTEXT may trail its COMMAND_ACK or PARAM_ERROR, s: a bound, not a sleep (the wait
+#: ends at the first STATUSTEXT); a fixed 0.1 s sleep lost the reason when the reader thread ran late.
+REASON_WAIT_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -176,16 +177,15 @@ class VehicleClient:
 
     # -- commands ----------------------------------------------------------------------
     def _command(self, command: int, params: Sequence[float] = (), timeout_s: float = 5.0) -> CommandResult:
-        mark = len(self.link.statustexts)
+        mark = self.link.text_mark()
         result = self.link.command(command, params, timeout_s=timeout_s)
         return self._reply(result, mark)
 
     def _reply(self, mav_result: int, mark: int) -> CommandResult:
         result = _RESULTS.get(mav_result, Result.FAILED)
-        if result is Result.ACCEPTED:
+        if result in (Result.ACCEPTED, Result.UNSUPPORTED):  # an unsupported command has no reason to give
             return CommandResult(result)
-        time.sleep(REASON_WAIT_S)  # the reason follows the COMMAND_ACK
-        texts = list(self.link.statustexts)[mark:]
+        texts = self.link.texts_after(mark, REASON_WAIT_S)  # the reason follows the COMMAND_ACK
         return CommandResult(result, texts[-1] if texts else "")
 
     def arm(self) -> CommandResult:
@@ -214,7 +214,7 @@ class VehicleClient:
         self, lat_deg: float, lon_deg: float, altitude_amsl_m: float, yaw_rad: float, speed_m_s: float
     ) -> CommandResult:
         """DO_REPOSITION there (switching to Hold), at ``speed_m_s`` (-1: unchanged); yaw NaN: unchanged."""
-        mark = len(self.link.statustexts)
+        mark = self.link.text_mark()
         result = self.link.command_int(
             M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL_INT,
             [speed_m_s, M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, yaw_rad],
@@ -227,12 +227,12 @@ class VehicleClient:
         self, items: Sequence[MissionItem], origin: GeoOrigin, home: Home, timeout_s: float
     ) -> MissionUpload:
         raw = [encode(i, item, origin, home) for i, item in enumerate(items)]
-        mark = len(self.link.statustexts)
+        mark = self.link.text_mark()
         code = self.link.upload_mission(raw, timeout_s)
         name = _mission_result_name(code)
         if code == M.MAV_MISSION_ACCEPTED:
             return MissionUpload(True, name)
-        texts = list(self.link.statustexts)[mark:]
+        texts = self.link.texts_after(mark, REASON_WAIT_S)
         return MissionUpload(False, name, texts[-1] if texts else "")
 
     def mission_count(self, timeout_s: float = 5.0) -> int:
@@ -290,17 +290,15 @@ class VehicleClient:
 
     def set_param(self, name: str, value: float, timeout_s: float) -> tuple[float, str]:
         """(the value the vehicle now holds, the reason it gave if it refused)."""
-        mark = len(self.link.statustexts)
+        mark = self.link.text_mark()
         try:
             got = self.link.set_param(name, value, timeout_s)
         except ParamRefused as exc:  # PARAM_ERROR: refused at once; the STATUSTEXT that says why follows it
-            time.sleep(REASON_WAIT_S)
-            texts = list(self.link.statustexts)[mark:]
+            texts = self.link.texts_after(mark, REASON_WAIT_S)
             raise ParamRefused(name, f"{exc.error}: {texts[-1]}" if texts else exc.error) from None
         if math.isclose(got, value, rel_tol=1e-6, abs_tol=1e-9):
             return got, ""
-        time.sleep(REASON_WAIT_S)
-        texts = list(self.link.statustexts)[mark:]
+        texts = self.link.texts_after(mark, REASON_WAIT_S)
         return got, texts[-1] if texts else ""
 
 

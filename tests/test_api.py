@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from vehicle_helpers import live_vehicle
+from vehicle_helpers import live_vehicle, wait_for
 
 from dscquad.types import PositionNedYaw
 from missions.api import (
@@ -49,6 +49,17 @@ def test_param_error_answers_at_once_naming_the_error_and_the_vehicles_reason() 
             with pytest.raises(ParamRejected, match="VALUE_OUT_OF_RANGE: .*out of range"):
                 drone.set_param("DSC_X_LAM", -1.0, timeout_s=30.0)
             assert loop.vehicle.params["DSC_X_LAM"] == 2.0
+
+
+def test_a_refusal_names_its_reason_after_the_client_has_kept_200_texts() -> None:
+    """The client keeps its last 200 STATUSTEXTs; the reason of a refusal was looked up by the history's length,
+    which stops growing at 200, so from the 201st text on every refusal came without its reason."""
+    with live_vehicle(speed=1.0) as loop:
+        with Drone.connect(f"udpin:127.0.0.1:{loop.gcs_port}") as drone:
+            drone.wait_ready(10)
+            for _ in range(205):
+                with pytest.raises(ParamRejected, match="VALUE_OUT_OF_RANGE: Param refused: DSC_X_LAM"):
+                    drone.set_param("DSC_X_LAM", -1.0, timeout_s=30.0)
 
 
 def test_wait_ready_waits_for_every_message_a_telemetry_snapshot_needs() -> None:
@@ -97,8 +108,9 @@ def test_api_flight() -> None:
             with pytest.raises(MissionRejected):
                 drone.upload_mission([Waypoint(1e6, 0.0, -3.0)])
             drone.follow_trajectory(lambda s: PositionNedYaw(3.0, -2.0 + min(s, 2.0), -3.5, 0.0), 3.0)
-            t = drone.telemetry()
-            assert abs(t.east_m - 0.0) < 0.4
+            # The trajectory's time is the script's (wall) time; a loaded machine runs the vehicle slower, so the
+            # hold that follows is given time to settle on the last setpoint (bounded).
+            wait_for(lambda: abs(drone.telemetry().east_m) < 0.4, 20, "holding at the trajectory's end")
             drone.run_mission([Waypoint(0.0, 0.0, -3.0), ChangeSpeed(1.5), Waypoint(2.0, 2.0, -3.0), Land()])
             drone.land()  # already landing/landed: waits until disarmed
             t = drone.telemetry()

@@ -172,9 +172,19 @@ def test_battery_status_and_sys_status_flow_at_the_requested_interval():
             gcs.wait("HEARTBEAT", 10)
             ack = gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_BATTERY_STATUS, 100_000)
             assert ack.result == M.MAV_RESULT_ACCEPTED
-            batt = [m for m in gcs.collect(2.0) if m.get_type() == "BATTERY_STATUS"]
-            assert len(batt) >= 10  # 10 Hz for 2 s (wall time), at least half of them
-            b = batt[-1]
+            # Ten in a row, timed by the vehicle's clock (the ATTITUDE before each): a loaded machine runs the
+            # simulation slower than the wall clock, so counting in wall seconds is no measure of the rate.
+            stamps_ms: list[int] = []
+            attitude_ms = None
+            while len(stamps_ms) < 10:
+                m = gcs.wait(["ATTITUDE", "BATTERY_STATUS"], 30)
+                if m.get_type() == "ATTITUDE":
+                    attitude_ms = m.time_boot_ms
+                elif attitude_ms is not None:
+                    stamps_ms.append(attitude_ms)
+                    b = m
+            span_s = (stamps_ms[-1] - stamps_ms[0]) * 1e-3
+            assert 0.7 < span_s < 1.2  # nine 0.1 s intervals, timed to 50 ms (ATTITUDE at 20 Hz); 0.5 Hz: 18 s
             assert b.type == M.MAV_BATTERY_TYPE_LIPO and b.charge_state == M.MAV_BATTERY_CHARGE_STATE_OK
             assert 15.5 < b.voltages[0] / 1000 <= 16.2 and b.battery_remaining == 100 and b.current_battery > 0
             sys = gcs.wait("SYS_STATUS", 3)

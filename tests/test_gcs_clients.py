@@ -18,6 +18,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import IO
 
@@ -199,26 +200,30 @@ def test_mavsdk_flies_twice_over_one_connection_with_an_explicit_disarm() -> Non
         assert loop.vehicle.armed and loop.vehicle.landed  # landed after the second flight, not yet disarmed
 
 
-def _watch_touchdowns(
-    loop: VehicleLoop, stop: threading.Event, touchdowns_s: list[float], detected_s: list[float]
-) -> threading.Thread:
-    """A started thread that appends, in simulation time, each touchdown of the truth (which MAVSDK never sees)
-    to ``touchdowns_s`` and each of the vehicle's own landing detections to ``detected_s``, until ``stop``."""
+def _watch_touchdowns(loop: VehicleLoop, touchdowns_s: list[float], detected_s: list[float]) -> Callable[[], None]:
+    """Append, in simulation time, each touchdown of the truth (which MAVSDK never sees) to ``touchdowns_s`` and
+    each of the vehicle's own landing detections to ``detected_s``; returns what stops the watching.
 
-    def watch() -> None:
-        airborne, flying = False, False
-        while not stop.is_set():
-            on_ground, landed, t = loop.sim.model.on_ground, loop.vehicle.landed, loop.sim_time_s
-            if airborne and on_ground:
-                touchdowns_s.append(t)
-            if flying and landed:
-                detected_s.append(t)
-            airborne, flying = not on_ground, not landed
-            time.sleep(0.002)
+    The loop's own thread records them, after each of its steps: a watcher thread polling the loop was stamped
+    late when the GIL passed it over, and then seemed to see the landing after MAVSDK did."""
+    step = loop.step
+    was = [False, False]  # airborne, flying
 
-    watcher = threading.Thread(target=watch, daemon=True)
-    watcher.start()
-    return watcher
+    def step_and_watch() -> None:
+        step()
+        on_ground, landed, t = loop.sim.model.on_ground, loop.vehicle.landed, loop.sim_time_s
+        if was[0] and on_ground:
+            touchdowns_s.append(t)
+        if was[1] and landed:
+            detected_s.append(t)
+        was[:] = [not on_ground, not landed]
+
+    loop.step = step_and_watch  # type: ignore[method-assign]
+
+    def unwatch() -> None:
+        loop.step = step  # type: ignore[method-assign]
+
+    return unwatch
 
 
 def test_mavsdk_flies_three_sensor_level_sorties_each_landed_within_2_s_of_touchdown_and_auto_disarmed() -> None:
@@ -233,8 +238,6 @@ def test_mavsdk_flies_three_sensor_level_sorties_each_landed_within_2_s_of_touch
     api = free_udp_port()
 
     with live_vehicle(speed=2.0, api_port=api, scenario=load_scenario("nominal").with_level("hil")) as loop:
-        stop = threading.Event()
-
         detected_s: list[float] = []
 
         async def fly() -> None:
@@ -271,7 +274,7 @@ def test_mavsdk_flies_three_sensor_level_sorties_each_landed_within_2_s_of_touch
             finally:
                 drone._stop_mavsdk_server()
 
-        watcher = _watch_touchdowns(loop, stop, touchdowns_s, detected_s)
+        unwatch = _watch_touchdowns(loop, touchdowns_s, detected_s)
         try:
             asyncio.run(asyncio.wait_for(fly(), 240))
         except TimeoutError:
@@ -279,8 +282,7 @@ def test_mavsdk_flies_three_sensor_level_sorties_each_landed_within_2_s_of_touch
             pytest.fail(f"MAVSDK sensor-level sorties timed out after {log}; the vehicle: {v.landed_state.name}, "
                         f"armed {v.armed}")  # fmt: skip
         finally:
-            stop.set()
-            watcher.join(5)
+            unwatch()
         print(log)  # the figures (pytest -s)
         assert len(log) == 3 and not loop.vehicle.armed, log
         delays = [float(line.split()[3]) for line in log]
@@ -334,9 +336,7 @@ def test_mavsdk4_flies_three_sensor_level_sorties_each_landed_within_2_s_and_aut
     seen: list[tuple[str, float]] = []  # (the client's line, simulation time when it came)
     script = Path(__file__).with_name("mavsdk4_sorties.py")
     with live_vehicle(speed=2.0, api_port=port, scenario=load_scenario("nominal").with_level("hil")) as loop:
-        stop = threading.Event()
-
-        watcher = _watch_touchdowns(loop, stop, touchdowns_s, detected_s)
+        unwatch = _watch_touchdowns(loop, touchdowns_s, detected_s)
         client = subprocess.Popen(
             [sys.executable, str(script), api, str(port), *extra],
             stdout=subprocess.PIPE,
@@ -362,8 +362,7 @@ def test_mavsdk4_flies_three_sensor_level_sorties_each_landed_within_2_s_and_aut
                 client.kill()
                 client.wait(timeout=10)
             reader.join(5)
-            stop.set()
-            watcher.join(5)
+            unwatch()
         v = loop.vehicle
         lines = [line for line, _ in seen]
         vehicle_said = f"the vehicle: {v.landed_state.name}, armed {v.armed}"  # MAVSDK only relays it

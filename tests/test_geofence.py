@@ -246,7 +246,7 @@ def test_mavsdk_uploads_a_geofence_and_a_goto_beyond_it_is_stopped_by_the_fence(
     from mavsdk.action import ActionError
     from mavsdk.geofence import FenceType, GeofenceData, Point, Polygon
     from mavsdk.offboard import VelocityNedYaw
-    from vehicle_helpers import free_udp_port, mavsdk_take_off
+    from vehicle_helpers import free_udp_port, mavsdk_take_off, sim_sleep
 
     api_port = free_udp_port()
     log: list[str] = []
@@ -281,7 +281,7 @@ def test_mavsdk_uploads_a_geofence_and_a_goto_beyond_it_is_stopped_by_the_fence(
                 if mode == mavsdk.telemetry.FlightMode.HOLD:
                     break
             log.append("held at the fence")
-            await asyncio.sleep(4.0)
+            await sim_sleep(loop, 8.0)  # 4 s at 2x
             async for pv in drone.telemetry.position_velocity_ned():
                 stop["north_m"] = pv.position.north_m
                 stop["v_m_s"] = math.hypot(pv.velocity.north_m_s, pv.velocity.east_m_s)

@@ -52,7 +52,10 @@ def test_a_second_ground_station_cannot_take_over_an_upload_in_progress(vehicle:
         first.mav.mission_count_send(1, 1, 3, MISSION)
         assert request_or_ack(first).seq == 0
         send_item(first, 0)
-        assert request_or_ack(first).seq == 1
+        msg = request_or_ack(first)
+        while msg.get_type() == "MISSION_REQUEST_INT" and msg.seq == 0:  # a timer re-request of item 0 in flight
+            msg = request_or_ack(first)
+        assert msg.get_type() == "MISSION_REQUEST_INT" and msg.seq == 1
         second.mav.mission_count_send(1, 1, 2, MISSION)  # the other station starts its own upload
         ack = second.wait("MISSION_ACK", 5, lambda m: m.target_system == 254)
         assert ack.type == M.MAV_MISSION_ERROR

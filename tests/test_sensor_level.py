@@ -157,7 +157,7 @@ def test_a_two_process_sensor_level_run_is_bit_identical_to_its_in_process_twin(
     """Every sample through HIL_SENSOR, HIL_GPS or VISION_*, the command back, motor lag and link delay on."""
     monkeypatch.chdir(tmp_path)
     sc = load_scenario(write(tmp_path, "twin", body, duration_s=4.0))
-    two = run_two_process(sc, port=free_udp_port(), timeout_s=20.0, wall_timeout_s=180.0)
+    two = run_two_process(sc, timeout_s=20.0, wall_timeout_s=180.0)
     assert two.outcome is RunOutcome.COMPLETED, two.detail
     one = run_in_process(sc, wire=SensorWire(sc.nominal.omega_max_rad_s))
     assert two.columns == one.columns == HIL_COLUMNS
@@ -187,7 +187,7 @@ def test_the_tlog_shows_hil_sensor_at_the_imu_rate_and_the_position_source_at_it
     monkeypatch.chdir(tmp_path)
     sc = load_scenario(write(tmp_path, source, f'[sensors]\nlevel = "hil"\nposition_source = "{source}"\n', 2.0))
     tlog = tmp_path / "run.tlog"
-    rec = run_two_process(sc, port=free_udp_port(), timeout_s=20.0, wall_timeout_s=120.0, tlog_path=tlog)
+    rec = run_two_process(sc, timeout_s=20.0, wall_timeout_s=120.0, tlog_path=tlog)
     assert rec.outcome is RunOutcome.COMPLETED, rec.detail
     msgs = _tlog_messages(tlog)
     hil = sorted({m.time_usec for m in msgs if m.get_type() == "HIL_SENSOR"})

@@ -15,6 +15,7 @@ from autopilot.vehicle.param_registry import VehicleParams
 from dscquad.vehicle_types import FlightMode
 from mavlink_bridge import mavlink as M
 from mavlink_bridge.px4 import MainMode
+from missions.vehicle_loop import VehicleLoop
 
 
 @pytest.mark.parametrize(
@@ -124,9 +125,12 @@ def test_ardupilot_stick_defaults() -> None:
     assert params["NAV_RCL_ACT"] == 3
 
 
-def _stream(gcs: Gcs, send: object, seconds: float) -> None:
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
+def _stream(gcs: Gcs, send: object, loop: VehicleLoop, sim_s: float, timeout_s: float = 60.0) -> None:
+    """Send sticks (every 50 ms of wall time, as a joystick does) for ``sim_s`` of the vehicle's time: a loaded
+    machine runs the loop slower than its speed, so a wall-clock duration flew less than the test meant."""
+    until, deadline = loop.sim_time_s + sim_s, time.monotonic() + timeout_s
+    while loop.sim_time_s < until:
+        assert time.monotonic() < deadline, f"the vehicle's clock did not run {sim_s} s within {timeout_s} s"
         send()  # type: ignore[operator]
         gcs.m.recv_match(blocking=True, timeout=0.05)
 
@@ -146,13 +150,13 @@ def test_manual_control_flies_position_mode_over_mavlink() -> None:
             ack = gcs.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MainMode.POSCTL, 0)
             assert ack.result == M.MAV_RESULT_ACCEPTED
             n0 = loop.vehicle.last_state.north_m  # type: ignore[union-attr]
-            _stream(gcs, lambda: gcs.mav.manual_control_send(1, 600, 0, 500, 0, 0), 3.0)  # pitch forward
+            _stream(gcs, lambda: gcs.mav.manual_control_send(1, 600, 0, 500, 0, 0), loop, 6.0)  # pitch forward
             assert loop.vehicle.mode is FlightMode.POSITION
             s = loop.vehicle.last_state
             assert s is not None and s.v_north_m_s > 1.5 and s.north_m - n0 > 2.0 and abs(s.east_m) < 0.3
             rc = gcs.wait("RC_CHANNELS", 3)
             assert rc.chancount == 4 and rc.chan2_raw == 1800 and rc.chan3_raw == 1500
-            _stream(gcs, centred, 3.0)
+            _stream(gcs, centred, loop, 6.0)
             s = loop.vehicle.last_state
             assert s is not None and abs(s.v_north_m_s) < 0.1 and abs(s.down_m + 2.5) < 0.2
             # The sticks stop: COM_RC_LOSS_T later, NAV_RCL_ACT 2 returns.
@@ -180,7 +184,7 @@ def test_rc_override_climbs_in_alt_hold_in_the_ardupilot_dialect() -> None:
             assert gcs.command(M.MAV_CMD_DO_SET_MODE, mode, MODES["ALT_HOLD"]).result == M.MAV_RESULT_ACCEPTED
             assert loop.vehicle.mode is FlightMode.ALTITUDE
             up = lambda: gcs.mav.rc_channels_override_send(1, 1, keep, keep, 1900, keep, keep, keep, keep, keep)  # noqa: E731
-            _stream(gcs, up, 3.0)
+            _stream(gcs, up, loop, 6.0)
             s = loop.vehicle.last_state
             # (1900 - 1500 - THR_DZ 100) / (500 - 100) = 0.75 of PILOT_SPEED_UP 250 cm/s
             assert s is not None and s.v_down_m_s == pytest.approx(-1.875, abs=0.15)
@@ -197,7 +201,7 @@ def test_mavsdk_manual_control_flies_position_mode() -> None:
     mavsdk = pytest.importorskip("mavsdk", reason="MAVSDK-Python not installed")
     import asyncio
 
-    from vehicle_helpers import free_udp_port, mavsdk_take_off
+    from vehicle_helpers import free_udp_port, mavsdk_take_off, sim_sleep
 
     api_port = free_udp_port()
     seen: dict[str, float] = {}
@@ -217,7 +221,7 @@ def test_mavsdk_manual_control_flies_position_mode() -> None:
 
             sticks = asyncio.ensure_future(half_stick_right())
             try:
-                await asyncio.sleep(4.0)
+                await sim_sleep(loop, 4.0)
                 async for pv in drone.telemetry.position_velocity_ned():
                     seen["v_east"], seen["east"] = pv.velocity.east_m_s, pv.position.east_m
                     break
@@ -229,7 +233,7 @@ def test_mavsdk_manual_control_flies_position_mode() -> None:
         finally:
             drone._stop_mavsdk_server()
 
-    with live_vehicle(speed=1.0, api_port=api_port):
+    with live_vehicle(speed=1.0, api_port=api_port) as loop:
         asyncio.run(asyncio.wait_for(fly(), 90))
     assert seen["posctl"] == 1.0
     assert seen["v_east"] == pytest.approx(expo_deadzone(0.5, 0.6, 0.1) * 10.0, abs=0.3) and seen["east"] > 4.0

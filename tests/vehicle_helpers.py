@@ -109,9 +109,25 @@ def wait_for(pred: Callable[[], bool], timeout_s: float, what: str, poll_s: floa
     raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
+async def sim_sleep(loop: VehicleLoop, seconds: float, timeout_s: float = 60.0) -> None:
+    """``asyncio.sleep`` for ``seconds`` of the loop's simulation time (bounded by ``timeout_s`` of wall time): a
+    loaded machine runs a VehicleLoop slower than its speed, and a wall-clock wait then flies less than it means."""
+    import asyncio
+
+    deadline, until = time.monotonic() + timeout_s, loop.sim_time_s + seconds
+    while loop.sim_time_s < until:
+        if time.monotonic() > deadline:
+            raise AssertionError(f"the vehicle's clock did not run {seconds} s within {timeout_s} s")
+        await asyncio.sleep(0.02)
+
+
 def deg_offset(lat_deg: float, north_m: float, east_m: float) -> tuple[float, float]:
     """Small (dlat, dlon) in degrees for a metric offset."""
     return north_m / 111194.9, east_m / (111194.9 * math.cos(math.radians(lat_deg)))
+
+
+#: A test station's receive buffer (the kernel caps it at net.core.rmem_max, 4 MiB on the CI machine).
+RCVBUF_BYTES = 4 << 20
 
 
 class Gcs:
@@ -124,6 +140,9 @@ class Gcs:
         self.m = mavutil.mavlink_connection(
             device or f"udpin:127.0.0.1:{port}", source_system=sysid, source_component=compid, **kw
         )
+        # A test that watches the vehicle (not this socket) for seconds at 3x must not lose the ACK it then
+        # waits for: the default 208 KiB hold about 200 datagrams, under a second of a 3x vehicle's streams.
+        self.m.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
         self.mav = self.m.mav
 
     def close(self) -> None:

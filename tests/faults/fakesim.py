@@ -74,6 +74,17 @@ class FakeSimulator:
                 if msg is not None:
                     self.answered.add(msg.time_us)
 
+    def wait_answered(self, time_us: int, timeout_s: float = 10.0) -> bool:
+        """Read answers until the step at ``time_us`` is answered (True) or ``timeout_s`` has passed (False): an
+        autopilot process short of CPU may answer the last of 2,000 frames well after it was sent."""
+        deadline = time.monotonic() + timeout_s
+        while time_us not in self.answered:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            self.drain(min(left, 0.05))
+        return True
+
     def close(self) -> None:
         self.sock.close()
 

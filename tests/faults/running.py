@@ -61,6 +61,11 @@ def _children(pid: int) -> dict[int, bytes]:
     return out
 
 
+def _child(kids: dict[int, bytes], module: bytes) -> int | None:
+    """The pid of the child whose command line runs ``module`` (``b"-m\\0sitl"``), None if none does yet."""
+    return next((p for p, c in kids.items() if module in c), None)
+
+
 @contextlib.contextmanager
 def running_fly(tmp_path: Path, *extra: str, timeout_s: float = 60.0) -> Iterator[FlyPorts]:
     """``dscquad fly`` with both children up; stopped (SIGINT, bounded) when the block ends."""
@@ -88,12 +93,15 @@ def running_fly(tmp_path: Path, *extra: str, timeout_s: float = 60.0) -> Iterato
         )
     try:
         deadline = time.monotonic() + timeout_s
-        while len(kids := _children(fly.pid)) < 2:
+        # Both children exec'd: until its exec a forked child's command line is still the launcher's.
+        while True:
+            kids = _children(fly.pid)
+            ap, sim = _child(kids, b"-m\0autopilot"), _child(kids, b"-m\0sitl")
+            if ap is not None and sim is not None:
+                break
             if fly.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError(f"dscquad fly did not start: {err.read_text(errors='replace')}")
             time.sleep(0.05)
-        ap = next(p for p, c in kids.items() if b"-m\0autopilot" in c)
-        sim = next(p for p, c in kids.items() if b"-m\0sitl" in c)
         args = kids[sim].split(b"\0")
         sitl_port = int(args[args.index(b"--bind-port") + 1])
         yield FlyPorts(fly, err, ap, sim, SIM_PORT + n, sitl_port, GCS_LOCAL_PORT + n, API_LOCAL_PORT + n, gcs, api)

@@ -83,8 +83,7 @@ def test_persistent_non_finite_states_end_a_scenario_run_failed_naming_the_field
         first_bad = sim.time_us + DT_US
         sim.send(100, down_m=math.nan)
         code = proc.wait(30)
-        sim.drain(0.2)
-        assert first_bad in sim.answered  # in lockstep a bad state is answered too (the last command held)
+        assert sim.wait_answered(first_bad, 2.0)  # in lockstep a bad state is answered too (the last command held)
     finally:
         stop(proc)
         sim.close()

@@ -34,8 +34,7 @@ def test_stale_frames_of_the_running_session_are_dropped_and_counted_not_taken_f
         stale_us = sim.time_us - round(in_the_past_s * 1e6)
         sim.send(10, stamped_us=stale_us)  # ten frames from the past, as the campaign sent
         sim.send(200)
-        sim.drain(0.3)
-        assert sim.time_us in sim.answered  # the session went on
+        assert sim.wait_answered(sim.time_us)  # the session went on
     finally:
         code = stop(proc)
         sim.close()
@@ -56,8 +55,7 @@ def test_a_clock_that_starts_again_at_zero_is_a_new_session_and_the_log_keeps_on
         sim.send(1500)  # t = 3 s
         sim.time_us = 0  # a restarted simulator: its time begins again
         sim.send(300)
-        sim.drain(0.3)
-        assert 300 * DT_US in sim.answered
+        assert sim.wait_answered(300 * DT_US)
     finally:
         code = stop(proc)
         sim.close()
@@ -92,7 +90,10 @@ def test_a_simulator_restarted_at_sensor_level_is_estimated_afresh_and_the_run_c
         first, first_err = _start(tmp_path, "sitl-1", "sitl", "nominal", "--sensors", "hil", "--port", ap_port,
                                   "--bind-port", sitl_port, "--speed", 1, "--duration", 20)  # fmt: skip
         procs.append(first)
-        time.sleep(3.0)  # part of the run
+        while "autopilot at" not in first_err.read_text():  # its run begins (a loaded machine imports slowly)
+            assert first.poll() is None and time.monotonic() < deadline + 60, first_err.read_text()
+            time.sleep(0.05)
+        time.sleep(1.5)  # part of the run
         assert first.poll() is None, first_err.read_text()
         first.kill()
         first.wait(10)
