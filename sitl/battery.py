@@ -23,8 +23,8 @@ would put a 2 kg hover at 1.4 kW where momentum theory with a 10-inch rotor
 gives 0.25 kW, the order a 2 kg quadrotor draws (docs/battery.md).
 
 >>> b = Battery(BatteryParams(enabled=True), k_f_n_s2=1e-5)
->>> round(b.voltage_v, 2), b.remaining
-(16.2, 1.0)
+>>> round(b.current_a, 2), round(b.voltage_v, 2), b.remaining  # on, before a step: the avionics' draw
+(0.5, 16.19, 1.0)
 >>> b.step((700.0,) * 4, 0.002); round(b.current_a, 1), round(b.voltage_v, 2)
 (15.4, 15.89)
 """
@@ -78,8 +78,10 @@ class Battery:
         self._r_ohm = p.n_cells * p.r_internal_ohm
         self._rotor = 1.0 / (p.figure_of_merit * math.sqrt(2.0 * p.air_density_kg_m3 * math.pi * p.rotor_radius_m**2))
         self.discharged_mah = (1.0 - p.initial_remaining) * p.capacity_mah
-        self.current_a = 0.0
-        self.voltage_v = self.open_circuit_v
+        # Powered on, before any step: the avionics already draw their current (a power module reads it at boot;
+        # a first reading of 0 A before the first step was what a ground station saw of a disarmed vehicle).
+        self.current_a = p.avionics_current_a
+        self.voltage_v = max(0.0, self.open_circuit_v - self.current_a * self._r_ohm)
 
     @property
     def remaining(self) -> float:

@@ -37,6 +37,19 @@ def test_the_pack_at_rest_reads_its_open_circuit_voltage_linear_in_the_charge():
         assert b.current_a == 0.0 and b.voltage_v == pytest.approx(4 * cell_v, abs=1e-12)
 
 
+@pytest.mark.parametrize("avionics_a", [0.0, 0.5, 3.0])
+def test_a_pack_powered_on_before_its_first_step_draws_the_avionics_current(avionics_a):
+    """Its first reading is the one after a motorless step: I = I_avionics, V = V_oc - I R, nothing drawn yet."""
+    p = BatteryParams(enabled=True, avionics_current_a=avionics_a)
+    first = Battery(p, K_F).reading(0)
+    stepped = Battery(p, K_F)
+    v_oc = stepped.open_circuit_v
+    stepped.step((0.0,) * 4, 0.002)
+    assert first.current_a == avionics_a == stepped.current_a
+    assert first.voltage_v == pytest.approx(v_oc - avionics_a * p.n_cells * p.r_internal_ohm, rel=1e-12)
+    assert first.voltage_v == pytest.approx(stepped.voltage_v, abs=1e-6) and first.discharged_mah == 0.0
+
+
 @pytest.mark.parametrize("omega", [400.0, 700.0, 900.0])
 def test_the_current_solves_power_equals_terminal_voltage_times_current_and_the_voltage_sags_by_i_r(omega):
     p = BatteryParams(enabled=True, avionics_current_a=0.0)
