@@ -11,8 +11,9 @@ HIL_STATE_QUATERNION + HIL_SENSOR and applies the HIL_ACTUATOR_CONTROLS that ans
 
 RotorPy's quirks, which this wrapper keeps (docs/interop.md): it waits for a HEARTBEAT before anything;
 with no HIL_ACTUATOR_CONTROLS within 10 ms of wall time it commands zero motors for that step, and the
-late answer is then taken for the next step; it sends no HIL_GPS, magnetometer or barometer; its
-HIL_STATE_QUATERNION body rates are FLU.  It counts the steps that got no answer (``late``) and prints it.
+late answer is then taken for the next step (``--answer-wait S`` waits up to S more: a lockstep); it
+sends no HIL_GPS, magnetometer or barometer; its HIL_STATE_QUATERNION body rates are FLU.  It counts the
+steps that got no answer (``late``) and prints it.
 """
 
 from __future__ import annotations
@@ -49,7 +50,17 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--flights", type=int, default=1, help="serve this many flights, one per connection")
     ap.add_argument("--no-noise", action="store_true", help="RotorPy's IMU noise off (it is on by default)")
+    ap.add_argument(
+        "--answer-wait",
+        type=float,
+        default=0.0,
+        help="wall seconds to keep waiting for a step's HIL_ACTUATOR_CONTROLS after RotorPy's own 10 ms "
+        "(default 0: RotorPy's behaviour, a late answer flies a zero-motor step; > 0: a lockstep that a "
+        "loaded machine cannot break, as the tests fly)",
+    )
     args = ap.parse_args(argv)
+    if not args.answer_wait >= 0.0:
+        ap.error(f"--answer-wait {args.answer_wait}: expected >= 0 s")
 
     import numpy as np
     from rotorpy.vehicles.px4_multirotor import PX4Multirotor
@@ -104,6 +115,12 @@ def fly_once(args: argparse.Namespace, PX4Multirotor: Any, quad_params: dict, np
     def counted(blocking: bool = True) -> Any:  # the same call, counted: None is RotorPy's zero-motor step
         nonlocal late
         got = original(blocking)
+        if got is None and args.answer_wait > 0.0:  # each call waits RotorPy's 10 ms; keep calling, bounded
+            deadline = time.monotonic() + args.answer_wait
+            while got is None and time.monotonic() < deadline:
+                got = original(blocking)
+            if got is None:  # a lockstep peer silent for that long is gone
+                raise ConnectionError(f"no HIL_ACTUATOR_CONTROLS within --answer-wait {args.answer_wait:g} s")
         if got is None:
             late += 1
         return got

@@ -108,7 +108,7 @@ def _fly_mission(gcs_port: int) -> None:
         nan = math.nan
         assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan).result == M.MAV_RESULT_ACCEPTED
         gcs.wait("GLOBAL_POSITION_INT", 30, lambda m: m.relative_alt > 2300)
-        home = gcs.wait("HOME_POSITION", 5)
+        home = gcs.wait("HOME_POSITION", 20)
         wps = upload_waypoints(gcs, home, [(4.0, 0.0), (4.0, 4.0)])
         mode = (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MainMode.AUTO, AutoSubMode.MISSION)
         ack = gcs.command(M.MAV_CMD_DO_SET_MODE, *mode)

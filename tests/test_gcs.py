@@ -57,7 +57,7 @@ def test_identity_and_streams(vehicle) -> None:
     st = gcs.wait("SYS_STATUS")
     for bit in (M.MAV_SYS_STATUS_SENSOR_3D_GYRO, M.MAV_SYS_STATUS_SENSOR_GPS, M.MAV_SYS_STATUS_PREARM_CHECK):
         assert st.onboard_control_sensors_present & bit and st.onboard_control_sensors_health & bit
-    home = gcs.wait("HOME_POSITION", 5)
+    home = gcs.wait("HOME_POSITION", 20)
     assert home.latitude == pytest.approx(47.397742e7, abs=2) and home.altitude == 488000
     g = gcs.wait("GLOBAL_POSITION_INT")
     assert g.lat == pytest.approx(47.397742e7, abs=2) and g.relative_alt == 0 and g.alt == 488000

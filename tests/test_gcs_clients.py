@@ -45,7 +45,7 @@ def test_pymavlink_script_flies_mission_and_lands() -> None:
             ack = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan)  # altitude from MIS_TAKEOFF_ALT
             assert ack.result == M.MAV_RESULT_ACCEPTED
             gcs.wait("GLOBAL_POSITION_INT", 20, lambda m: m.relative_alt > 2300)
-            home = gcs.wait("HOME_POSITION", 5)
+            home = gcs.wait("HOME_POSITION", 20)
             wps = upload_waypoints(gcs, home, [(5.0, 0.0), (5.0, 5.0)])
             ack = gcs.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MainMode.AUTO,
                               AutoSubMode.MISSION)  # fmt: skip

@@ -206,7 +206,7 @@ def test_fence_and_rally_upload_download_and_clear_over_mavlink() -> None:
     with live_vehicle(speed=4.0) as loop:
         gcs = Gcs(loop.gcs_port)
         try:
-            home = gcs.wait("HOME_POSITION", 10)
+            home = gcs.wait("HOME_POSITION", 20)
             lat0, lon0 = home.latitude * 1e-7, home.longitude * 1e-7
 
             def at(n: float, e: float) -> tuple[int, int]:

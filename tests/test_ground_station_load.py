@@ -128,9 +128,16 @@ def test_a_flood_on_a_ground_station_port_does_not_stop_the_other_link_or_the_si
             gcs_local = loop.endpoint.addresses()["gcs"][1]
             t0 = loop.sim_time_s
             with flooding(api, 5000.0, seed=3), flooding(gcs_local, 5000.0, seed=4):
-                heartbeats_keep_coming(gcs, 5)
+                # The loop shares this process (and its GIL) with both floods: it runs slower than 1x, so the
+                # heartbeats are counted in its own time, where none may be missing (1 Hz), not in wall time.
+                gcs.wait("HEARTBEAT", 20)
+                first_s = loop.sim_time_s
+                for _ in range(5):
+                    gcs.wait("HEARTBEAT", 20)
+                span_s = loop.sim_time_s - first_s
                 assert gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION).result == 0
-            assert loop.sim_time_s - t0 > 2.0  # the simulation went on (nominally 5 s of it)
+            assert span_s < 6.5, span_s  # five more at 1 Hz: 4 to 5 s of the vehicle's time, none lost
+            assert loop.sim_time_s - t0 > 4.0  # the simulation went on
             assert loop.running
         finally:
             gcs.close()

@@ -92,7 +92,7 @@ def test_an_interrupted_launcher_leaves_no_processes_no_temp_files_and_no_traceb
     cmd = [sys.executable, "-m", "missions.cli", program, marker, "--out", str(out)]
     cmd += ["--quiet"] if program == "replay" else []
     if how == "timeout":
-        cmd = ["timeout", "6", *cmd]
+        cmd = ["timeout", "20", *cmd]  # past the launcher's start-up and its children's on a loaded machine
     err = tmp_path / "stderr.txt"
     with open(err, "wb") as fh:
         launcher = subprocess.Popen(cmd, cwd=tmp_path, env=dict(os.environ, TMPDIR=str(tmp)), stderr=fh)
@@ -282,6 +282,12 @@ def test_killing_either_process_of_fly_leaves_a_defined_state_and_the_same_ports
         target = next(
             pid for pid, cmd in kids.items() if (b"-m\0sitl" if victim == "simulator" else b"-m\0autopilot") in cmd
         )
+        if victim == "simulator":
+            # The launcher stops the survivor SURVIVOR_GRACE_S (2 s) after the death: a slow autopilot must say
+            # "telemetry lost" well within that, so its loss time goes from 0.5 s to 0.1 s first.
+            gcs.mav.param_set_send(n + 1, 1, b"DSC_TEL_LOSS_T", 0.1, M.MAV_PARAM_TYPE_REAL32)  # sysid: instance + 1
+            echo = gcs.wait("PARAM_VALUE", 10, lambda m: m.param_id == "DSC_TEL_LOSS_T")
+            assert abs(echo.param_value - 0.1) < 1e-6
         os.kill(target, signal.SIGKILL)
         if victim == "simulator":
             # The autopilot says so to the ground station (failsafe), then stops cleanly.

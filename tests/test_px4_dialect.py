@@ -55,6 +55,21 @@ class RawGcs:
                 break
         return out
 
+    def exchange(self, done: Any, timeout_s: float = 10.0, then_s: float = 0.3) -> list[bytes]:
+        """Datagrams until their messages satisfy ``done`` (bounded by ``timeout_s``), then ``then_s`` more (what
+        trails the answers: a warning would): a fixed window could end before a loaded vehicle answered."""
+        out: list[bytes] = []
+        msgs: list[Any] = []
+        deadline = time.monotonic() + timeout_s
+        while not done(msgs) and time.monotonic() < deadline:
+            try:
+                data, _ = self.sock.recvfrom(65535)
+            except TimeoutError:
+                continue
+            out.append(data)
+            msgs.extend(self.messages([data]))
+        return out + self.datagrams(then_s)
+
     def messages(self, datagrams: list[bytes]) -> list[Any]:
         out = []
         for d in datagrams:
@@ -73,6 +88,10 @@ def raw():
             yield loop, gcs
         finally:
             gcs.close()
+
+
+def _of(msgs: list[Any], type_: str) -> list[Any]:
+    return [m for m in msgs if m.get_type() == type_]
 
 
 def _acks(gcs: RawGcs, data: list[bytes], command: int) -> list[Any]:
@@ -147,7 +166,7 @@ def test_requests_for_messages_never_sent_are_unsupported_at_once_without_warnin
     asked = (266, 12901)  # LOGGING_DATA, OPEN_DRONE_ID_LOCATION: never sent (395, 397, 435: test_component_metadata)
     for msg_id in asked:
         gcs.command(M.MAV_CMD_REQUEST_MESSAGE, msg_id, 1)
-    data = gcs.datagrams(1.5)
+    data = gcs.exchange(lambda ms: len(_of(ms, "COMMAND_ACK")) >= len(asked), then_s=0.5)
     acks = _acks(gcs, data, M.MAV_CMD_REQUEST_MESSAGE)
     assert [a.result for a in acks] == [M.MAV_RESULT_UNSUPPORTED] * len(asked)
     texts = [m.text for m in gcs.messages(data) if m.get_type() == "STATUSTEXT"]
@@ -210,7 +229,7 @@ def test_hash_check_is_what_qgc_computes_over_the_list_and_setting_it_is_silent(
     # A change changes the hash.
     loop_params = loop.vehicle.params
     gcs.send(M.MAVLink_param_set_message(1, 1, b"MIS_TAKEOFF_ALT", 3.0, M.MAV_PARAM_TYPE_REAL32))
-    gcs.datagrams(1)
+    gcs.exchange(lambda ms: any(m.param_id == "MIS_TAKEOFF_ALT" for m in _of(ms, "PARAM_VALUE")), then_s=0.0)
     assert loop_params["MIS_TAKEOFF_ALT"] == 3.0
     assert struct.unpack("<I", _raw(_param_list(gcs)[0]))[0] != h
     # QGC, having loaded its cache, sets _HASH_CHECK: PX4 takes it without a reply.
@@ -297,7 +316,13 @@ def test_qgc_connect_sequence_is_answered_at_once_without_warnings(raw) -> None:
     gcs.send(M.MAVLink_param_request_list_message(1, 1))
     for mission_type in (M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_RALLY):
         gcs.send(M.MAVLink_mission_request_list_message(1, 1, mission_type))
-    data = gcs.datagrams(2.0)
+
+    def answered(ms: list[Any]) -> bool:
+        pvs = _of(ms, "PARAM_VALUE")
+        params_done = bool(pvs) and len(pvs) >= pvs[0].param_count + 1
+        return len(_of(ms, "COMMAND_ACK")) >= 5 and params_done and len(_of(ms, "MISSION_COUNT")) >= 3
+
+    data = gcs.exchange(answered, then_s=0.5)
     msgs = gcs.messages(data)
     acks = [(m.result) for m in msgs if m.get_type() == "COMMAND_ACK"]
     assert acks == [M.MAV_RESULT_ACCEPTED] * 5

@@ -23,6 +23,9 @@ pytest.importorskip("rotorpy")
 
 ROOT = Path(__file__).resolve().parent.parent
 FLIGHT_S = 10.0
+#: The tests fly RotorPy in lockstep (the wrapper's --answer-wait): with RotorPy's own 10 ms of wall time a
+#: loaded machine's late answers fly zero-motor steps, and the accuracy measured would be the machine's.
+ANSWER_WAIT_S = 10.0
 
 
 def _scenario(tmp: Path, name: str, duration_s: float) -> Path:
@@ -40,7 +43,7 @@ def fly_rotorpy(tmp: Path, name: str, duration_s: float = FLIGHT_S) -> tuple[dic
     port = free_udp_port()  # the same number is free on TCP nearly always; a clash fails loudly below
     sim = subprocess.Popen(
         [sys.executable, str(ROOT / "examples" / "rotorpy_simulator.py"), "--port", str(port)]
-        + ["--duration", str(duration_s), "--wait", "60"],
+        + ["--duration", str(duration_s), "--wait", "60", "--answer-wait", str(ANSWER_WAIT_S)],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -62,9 +65,8 @@ def fly_rotorpy(tmp: Path, name: str, duration_s: float = FLIGHT_S) -> tuple[dic
     assert ap.returncode == 0, ap.stderr
     late = re.search(r"late (\d+)", sim_out)
     assert late is not None, sim_out
-    # RotorPy flies a step on zero motors for each answer later than 10 ms of wall time, and is one step
-    # further behind the flight stack for the rest of the flight: a loaded machine shows here, by name
-    assert int(late.group(1)) <= 20, f"RotorPy waited more than 10 ms for {late.group(1)} answers: {sim_out}"
+    # In lockstep no step flies on zero motors (RotorPy's own 10 ms wait would, once for each late answer)
+    assert int(late.group(1)) == 0, f"RotorPy flew {late.group(1)} steps without an answer: {sim_out}"
     return json.loads((out / "metrics.json").read_text()), ap.stderr, sim_out
 
 
@@ -92,7 +94,7 @@ def test_compare_on_rotorpys_vehicle_writes_its_report(tmp_path: Path) -> None:
     scenario = _scenario(tmp_path, "rotorpy-eq15", 4.0)
     sim = subprocess.Popen(
         [sys.executable, str(ROOT / "examples" / "rotorpy_simulator.py"), "--port", str(port)]
-        + ["--duration", "4", "--flights", "2", "--wait", "60"],
+        + ["--duration", "4", "--flights", "2", "--wait", "60", "--answer-wait", str(ANSWER_WAIT_S)],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -117,6 +119,5 @@ def test_compare_on_rotorpys_vehicle_writes_its_report(tmp_path: Path) -> None:
     assert "| rotorpy-eq15 | dsc | completed |" in report and "| rotorpy-eq15 | pid | completed |" in report
     dsc = json.loads((out / "dsc" / "rotorpy-eq15" / "metrics.json").read_text())
     late = sum(int(n) for n in re.findall(r"late (\d+)", sim_out))
-    if late > 20:  # as in _fly: each late answer is a step on zero motors, and a loaded machine shows here
-        pytest.skip(f"RotorPy flew {late} steps on zero motors (answers later than 10 ms of wall time): {sim_out}")
+    assert late == 0, f"RotorPy flew {late} steps without an answer (in lockstep): {sim_out}"
     assert max(dsc["max_error_m"].values()) < 0.05, sim_out

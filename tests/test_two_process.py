@@ -182,11 +182,14 @@ class Listener:
                 data = self.sock.recv(4096)
             except (TimeoutError, OSError):
                 continue
-            self.datagrams.append(data)
-            if codec.frame_msgid(data) == codec.ODOMETRY_ID:
-                s = codec.decode_state(data)
-                if s is not None:
-                    self.last_time_us = max(self.last_time_us, s.time_us)
+            self._take(data)
+
+    def _take(self, data: bytes) -> None:
+        self.datagrams.append(data)
+        if codec.frame_msgid(data) == codec.ODOMETRY_ID:
+            s = codec.decode_state(data)
+            if s is not None:
+                self.last_time_us = max(self.last_time_us, s.time_us)
 
     def wait_sim_time(self, t_s: float, proc: Proc | None = None, timeout: float = WAIT_S) -> int:
         """Wait (bounded) until the mirrored stream has reached simulation time ``t_s``."""
@@ -200,9 +203,17 @@ class Listener:
         return self.last_time_us
 
     def close(self) -> list[bytes]:
-        time.sleep(0.1)  # let the last datagrams in
+        """Every datagram: the thread stops, then what is still queued is read until 0.2 s pass without one (a
+        reader thread behind the two children on a loaded machine left the last ones, the POWEROFF among them)."""
         self._stop.set()
         self._thread.join(5.0)
+        self.sock.settimeout(0.2)
+        while True:
+            try:
+                data = self.sock.recv(4096)
+            except (TimeoutError, OSError):
+                break
+            self._take(data)
         self.sock.close()
         return self.datagrams
 
@@ -593,13 +604,13 @@ def test_junk_does_not_defeat_the_silent_peer_timeout(procs):
     thread.start()
     try:
         try:
-            rc = ap.popen.wait(5.0)  # no simulator: it must give up after about 1 s, junk or not
+            rc = ap.popen.wait(7.0)  # no simulator: it must give up after about 1 s, junk (for 8 s) or not
         except subprocess.TimeoutExpired:
             rc = None
     finally:
         stop.set()
         thread.join(10.0)
-    assert rc == RunOutcome.PEER_LOST.exit_code, "still waiting for the simulator 5 s into a 1 s connect timeout"
+    assert rc == RunOutcome.PEER_LOST.exit_code, "still waiting for the simulator 7 s into a 1 s connect timeout"
 
 
 # -- 7. a silent or lost peer (lockstep) ---------------------------------------------------
@@ -822,7 +833,10 @@ def test_realtime_run_completes(procs, tmp_path, level):
     # At sensor level too: HIL_SENSOR at the wall clock's pace, the estimator in the loop, no lockstep.
     port = free_udp_port()
     lv = ["--sensors", level]
-    ap, sitl = start_pair(procs, tmp_path, port, sitl_args=["--duration", 2.0, *lv], ap_args=lv, clock="realtime")
+    # --esc-timeout 1: a loaded machine's 100 ms stall of the autopilot must not cut the motors here (that cut
+    # has its own test below); the run measures the one-step lag of real time, not the machine's stalls.
+    sitl_args = ["--duration", 2.0, "--esc-timeout", 1.0, *lv]
+    ap, sitl = start_pair(procs, tmp_path, port, sitl_args=sitl_args, ap_args=lv, clock="realtime")
     assert sitl.wait() == 0, sitl.stderr()
     assert ap.wait() == 0, ap.stderr()
     s, a = load_log(tmp_path / "sitl.npz"), load_log(tmp_path / "autopilot.npz")
@@ -833,7 +847,7 @@ def test_realtime_run_completes(procs, tmp_path, level):
     assert estimated == (level == "hil")  # the autopilot flew its estimate at sensor level, the states otherwise
     # One step late, as on hardware: close to the lockstep answer, not equal (loose bound).
     ref = in_process("nominal", 2.0, f32=False)
-    assert np.max(np.abs(s["truth"][:, 1:4] - ref[:, 1:4])) < 0.5
+    assert np.max(np.abs(s["truth"][:, 1:4] - ref[:, 1:4])) < 0.5, s["stats"]
 
 
 @pytest.mark.slow

@@ -133,7 +133,9 @@ def test_a_two_process_fly_session_saves_its_recording_with_rrd(tmp_path: Path) 
         gcs = Gcs(gcs_port)
         try:
             gcs.wait("EXTENDED_SYS_STATE", 60)  # states flow (importing rerun may take seconds on a busy machine)
-            gcs.collect(3.0)
+            first = gcs.wait("GLOBAL_POSITION_INT", 10).time_boot_ms
+            # 1.5 s of the vehicle's time (a loaded machine runs it slower than --speed 2: not a wall-clock wait)
+            gcs.wait("GLOBAL_POSITION_INT", 60, lambda m: m.time_boot_ms >= first + 1500)
         finally:
             gcs.close()
     assert proc.returncode == 0

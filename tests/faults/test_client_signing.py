@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 
 import pytest
-from vehicle_helpers import free_udp_port, live_vehicle
+from vehicle_helpers import free_udp_port, live_vehicle, wait_for
 
 from faults.proxy import Faults, LossyProxy
 from mavlink_bridge import mavlink as M
@@ -81,10 +81,14 @@ def test_a_client_pins_its_vehicle_and_drops_a_second_one_on_its_port() -> None:
     with live_vehicle(speed=1.0, api_port=api, sysid=1) as first:
         drone = Drone.connect(f"udpin:127.0.0.1:{api}", timeout_s=20)
         try:
-            with live_vehicle(speed=1.0, api_port=api, sysid=2, instance=1) as second:
-                time.sleep(1.5)
-                assert drone.client.link.foreign > 0  # the second one's messages, dropped
-                assert drone.client.link.target[0] == 1
+            drone.wait_ready(20)
+            # Instance 1 sends its API link to api_port + 1: api - 1 puts it on this client's port too.
+            with live_vehicle(speed=1.0, api_port=api - 1, sysid=2, instance=1) as second:
+                before = drone.client.link.foreign
+                wait_for(lambda: drone.client.link.foreign > before + 20, 20, "the second vehicle's messages")
+                assert drone.client.link.target[0] == 1  # the second one's messages, dropped: still the first
+                drone.arm()  # the client's command goes to the first vehicle, and only to it
+                assert first.vehicle.armed
                 second_armed = second.vehicle.armed
             assert not second_armed
             assert first.vehicle.params.get("MPC_XY_VEL_MAX") == drone.get_param("MPC_XY_VEL_MAX")
