@@ -58,17 +58,13 @@ class RawGcs:
     def exchange(self, done: Any, timeout_s: float = 10.0, then_s: float = 0.3) -> list[bytes]:
         """Datagrams until their messages satisfy ``done`` (bounded by ``timeout_s``), then ``then_s`` more (what
         trails the answers: a warning would): a fixed window could end before a loaded vehicle answered."""
-        out: list[bytes] = []
         msgs: list[Any] = []
-        deadline = time.monotonic() + timeout_s
-        while not done(msgs) and time.monotonic() < deadline:
-            try:
-                data, _ = self.sock.recvfrom(65535)
-            except TimeoutError:
-                continue
-            out.append(data)
-            msgs.extend(self.messages([data]))
-        return out + self.datagrams(then_s)
+
+        def until(out: list[bytes]) -> bool:  # each datagram parsed once, as it comes
+            msgs.extend(self.messages(out[-1:]))
+            return bool(done(msgs))
+
+        return self.datagrams(timeout_s, until) + self.datagrams(then_s)
 
     def messages(self, datagrams: list[bytes]) -> list[Any]:
         out = []
